@@ -1,0 +1,128 @@
+//! Longitudinal aircraft (SPEC §2.2, after Ott et al.): `x' = x + δt (A x + B a)` with the first
+//! columns of `A` and `B` unknown, `θ = [θ_A, θ_B]`. Bilinear in `(x, θ)` and `(a, θ)`, so the
+//! Hessians are constant and the information an input buys flows through `θ_B a₀`.
+
+use nalgebra::{DMatrix, DVector, Matrix4};
+use std::f64::consts::PI;
+
+use crate::plant::{fill_zero, leading_states_jacobian, observe_leading_states, Bounds, Dims, Gaussian, Plant, PlantSpec};
+
+const DT: f64 = 0.1;
+const NX: usize = 4;
+/// Columns 2 to 4 of `A`, known; column 1 is `θ_A`.
+#[rustfmt::skip]
+const KNOWN_A: [[f64; NX]; 3] = [
+    [0.0, -0.1, -0.5, 0.0],
+    [-9.81, 1.0, -0.1, 1.0],
+    [0.0, 0.0, 0.0, 0.0],
+];
+const MAX_ANGLE_OF_ATTACK: f64 = 30.0 * PI / 180.0;
+
+#[derive(Debug, Clone)]
+pub struct Aircraft {
+    spec: PlantSpec,
+    known_a: Matrix4<f64>,
+}
+
+impl Aircraft {
+    pub fn new(full_observation: bool) -> Self {
+        let (ny, observation_noise, process) = if full_observation {
+            (4, DMatrix::identity(4, 4), [50.0, 50.0, 0.1, 0.1])
+        } else {
+            (3, DMatrix::identity(3, 3) * 0.01, [10.0, 10.0, 0.1, 0.1])
+        };
+        let mut prior_var = vec![1e-5; NX];
+        prior_var.extend([10.0; 8]);
+        let spec = PlantSpec {
+            name: if full_observation { "aircraft-full" } else { "aircraft-partial" }.to_owned(),
+            dims: Dims { nx: NX, ntheta: 8, na: 2, ny },
+            prior: Gaussian {
+                mean: DVector::from_vec(vec![
+                    1.0, 0.5, 0.1, 0.05, -0.05, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0,
+                ]),
+                cov: DMatrix::from_diagonal(&DVector::from_vec(prior_var)),
+            },
+            process_noise: DMatrix::from_diagonal(&DVector::from_row_slice(&process)),
+            parameter_noise: DMatrix::zeros(8, 8),
+            observation_noise,
+            bounds: Bounds::symmetric(5.0, 2),
+            episode_length: 30,
+            goal: DVector::from_vec(vec![100.0, 0.0, 0.0, 0.0]),
+        };
+        let mut known_a = Matrix4::zeros();
+        for (col, values) in KNOWN_A.iter().enumerate() {
+            for (row, v) in values.iter().enumerate() {
+                known_a[(row, col + 1)] = *v;
+            }
+        }
+        Self { spec, known_a }
+    }
+}
+
+impl Plant for Aircraft {
+    fn spec(&self) -> &PlantSpec {
+        &self.spec
+    }
+
+    fn spec_mut(&mut self) -> &mut PlantSpec {
+        &mut self.spec
+    }
+
+    fn step(&self, x: &[f64], theta: &[f64], a: &[f64], next: &mut [f64]) {
+        for i in 0..NX {
+            let known: f64 = (1..NX).map(|j| self.known_a[(i, j)] * x[j]).sum();
+            let drift = theta[i] * x[0] + known + theta[NX + i] * a[0];
+            next[i] = x[i] + DT * drift;
+        }
+    }
+
+    fn observe(&self, x: &[f64], out: &mut [f64]) {
+        observe_leading_states(x, out);
+    }
+
+    fn dynamics_jacobians(
+        &self,
+        x: &[f64],
+        theta: &[f64],
+        a: &[f64],
+        fx: &mut DMatrix<f64>,
+        ftheta: &mut DMatrix<f64>,
+        fa: &mut DMatrix<f64>,
+    ) {
+        ftheta.fill(0.0);
+        fa.fill(0.0);
+        for i in 0..NX {
+            for j in 0..NX {
+                let a_ij = if j == 0 { theta[i] } else { self.known_a[(i, j)] };
+                fx[(i, j)] = f64::from(u8::from(i == j)) + DT * a_ij;
+            }
+            ftheta[(i, i)] = DT * x[0];
+            ftheta[(i, NX + i)] = DT * a[0];
+            fa[(i, 0)] = DT * theta[NX + i];
+        }
+    }
+
+    fn observation_jacobian(&self, _x: &[f64], gx: &mut DMatrix<f64>) {
+        leading_states_jacobian(gx);
+    }
+
+    fn dynamics_hessians(&self, _x: &[f64], _theta: &[f64], _a: &[f64], out: &mut [DMatrix<f64>]) {
+        let first_input = self.spec.dims.n();
+        for (i, h) in out.iter_mut().enumerate() {
+            h.fill(0.0);
+            let (theta_a, theta_b) = (NX + i, 2 * NX + i);
+            h[(0, theta_a)] = DT;
+            h[(theta_a, 0)] = DT;
+            h[(first_input, theta_b)] = DT;
+            h[(theta_b, first_input)] = DT;
+        }
+    }
+
+    fn observation_hessians(&self, _x: &[f64], out: &mut [DMatrix<f64>]) {
+        fill_zero(out);
+    }
+
+    fn success(&self, x: &[f64]) -> bool {
+        (0.0..=MAX_ANGLE_OF_ATTACK).contains(&x[2]) && x[1] >= 0.0
+    }
+}

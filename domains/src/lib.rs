@@ -1,0 +1,15 @@
+//! Plants of miac-bench (SPEC §2): deterministic dynamics `f(x, a, θ)` and observations `g(x)`
+//! with their exact first and second derivatives, priors over the joint state `s = [x, θ]`, noise
+//! covariances, input bounds, goals and success tests. Nothing here knows a solver.
+
+mod aircraft;
+mod cartpole;
+mod catalogue;
+mod linear;
+mod plant;
+
+pub use aircraft::Aircraft;
+pub use cartpole::{CartPole, CartPoleVariant};
+pub use catalogue::{Domain, Observability, UnknownName, build_plant};
+pub use linear::LinearPlant;
+pub use plant::{Bounds, Dims, Gaussian, Plant, PlantSpec, sample_gaussian};

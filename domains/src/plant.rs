@@ -1,0 +1,182 @@
+//! The `Plant` trait: what a solver may ask of a plant (SPEC §1, §2). Sizes are dynamic so that
+//! one harness drives every plant; callers pass preallocated outputs so that planners can call
+//! these in their inner loops without allocating.
+
+use nalgebra::{DMatrix, DVector};
+use rand::Rng;
+use rand_distr::StandardNormal;
+
+/// Sizes of a plant: state `nx`, unknown parameters `nθ`, inputs `na`, observations `ny`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Dims {
+    pub nx: usize,
+    pub ntheta: usize,
+    pub na: usize,
+    pub ny: usize,
+}
+
+impl Dims {
+    /// Size of the joint state `s = [x, θ]`.
+    pub fn n(&self) -> usize {
+        self.nx + self.ntheta
+    }
+
+    /// Size of `z = [x, θ, a]`, the argument of the dynamics' Hessians.
+    pub fn nz(&self) -> usize {
+        self.n() + self.na
+    }
+}
+
+/// A multivariate normal distribution.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Gaussian {
+    pub mean: DVector<f64>,
+    pub cov: DMatrix<f64>,
+}
+
+/// Box bounds on the input, `lower ≤ a ≤ upper` element-wise.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Bounds {
+    pub lower: DVector<f64>,
+    pub upper: DVector<f64>,
+}
+
+impl Bounds {
+    pub fn symmetric(limit: f64, na: usize) -> Self {
+        Self {
+            lower: DVector::from_element(na, -limit),
+            upper: DVector::from_element(na, limit),
+        }
+    }
+
+    pub fn contains(&self, a: &DVector<f64>) -> bool {
+        a.iter()
+            .zip(self.lower.iter().zip(self.upper.iter()))
+            .all(|(v, (lo, hi))| *lo <= *v && *v <= *hi)
+    }
+
+    pub fn clamp(&self, a: &mut DVector<f64>) {
+        for ((v, lo), hi) in a.iter_mut().zip(self.lower.iter()).zip(self.upper.iter()) {
+            *v = v.clamp(*lo, *hi);
+        }
+    }
+}
+
+/// The numbers of a plant that an experiment may override: prior, noise, bounds, episode length
+/// and goal. The physics stay in the plant's code.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlantSpec {
+    pub name: String,
+    pub dims: Dims,
+    /// Prior over the joint state `[x, θ]`; the truth is drawn from it (SPEC §1).
+    pub prior: Gaussian,
+    /// `W_x`, process noise on the state.
+    pub process_noise: DMatrix<f64>,
+    /// `W_θ`, random-walk noise on the parameters (zero unless an experiment says otherwise).
+    pub parameter_noise: DMatrix<f64>,
+    /// `V`, observation noise.
+    pub observation_noise: DMatrix<f64>,
+    pub bounds: Bounds,
+    pub episode_length: usize,
+    /// Goal state for MIAC costs; it never contains the parameters (SPEC §6.2).
+    pub goal: DVector<f64>,
+}
+
+impl PlantSpec {
+    /// Joint process noise `diag(W_x, W_θ)` of the joint transition.
+    pub fn joint_process_noise(&self) -> DMatrix<f64> {
+        let (nx, n) = (self.dims.nx, self.dims.n());
+        let mut w = DMatrix::zeros(n, n);
+        w.view_mut((0, 0), (nx, nx)).copy_from(&self.process_noise);
+        w.view_mut((nx, nx), (n - nx, n - nx))
+            .copy_from(&self.parameter_noise);
+        w
+    }
+}
+
+/// A plant: `x' = f(x, a, θ) + w`, `o = g(x) + v` (SPEC §1).
+///
+/// Derivative outputs are written into caller-owned matrices of the documented sizes.
+pub trait Plant: Send + Sync {
+    fn spec(&self) -> &PlantSpec;
+
+    fn spec_mut(&mut self) -> &mut PlantSpec;
+
+    /// `next = f(x, a, θ)`.
+    fn step(&self, x: &[f64], theta: &[f64], a: &[f64], next: &mut [f64]);
+
+    /// `out = g(x)`.
+    fn observe(&self, x: &[f64], out: &mut [f64]);
+
+    /// `∂f/∂x` (nx×nx), `∂f/∂θ` (nx×nθ) and `∂f/∂a` (nx×na).
+    fn dynamics_jacobians(
+        &self,
+        x: &[f64],
+        theta: &[f64],
+        a: &[f64],
+        fx: &mut DMatrix<f64>,
+        ftheta: &mut DMatrix<f64>,
+        fa: &mut DMatrix<f64>,
+    );
+
+    /// `∂g/∂x` (ny×nx).
+    fn observation_jacobian(&self, x: &[f64], gx: &mut DMatrix<f64>);
+
+    /// Hessian of each component `f_i` with respect to `z = [x, θ, a]`: `nx` matrices of size
+    /// nz×nz. Needed for the exact belief Jacobian, where `A(μ)` moves with the mean.
+    fn dynamics_hessians(&self, x: &[f64], theta: &[f64], a: &[f64], out: &mut [DMatrix<f64>]);
+
+    /// Hessian of each component `g_i` with respect to `x`: `ny` matrices of size nx×nx.
+    fn observation_hessians(&self, x: &[f64], out: &mut [DMatrix<f64>]);
+
+    /// Whether the true state `x` meets the MIAC objective at this step (SPEC §2).
+    fn success(&self, x: &[f64]) -> bool;
+
+    /// Draws the true initial state and parameters from the prior (SPEC §1).
+    fn sample_truth(&self, rng: &mut dyn rand::RngCore) -> (DVector<f64>, DVector<f64>) {
+        let s = sample_gaussian(&self.spec().prior, rng);
+        split_joint(&s, self.spec().dims.nx)
+    }
+}
+
+/// A draw `mean + L z` with `L Lᵀ = cov` and `z` standard normal.
+pub fn sample_gaussian(g: &Gaussian, rng: &mut dyn rand::RngCore) -> DVector<f64> {
+    let n = g.mean.len();
+    let z = DVector::from_iterator(n, (0..n).map(|_| rng.sample::<f64, _>(StandardNormal)));
+    g.mean.clone() + covariance_root(&g.cov) * z
+}
+
+/// A square root `L` with `L Lᵀ = cov`, for positive semidefinite `cov` (zero variances allowed).
+pub(crate) fn covariance_root(cov: &DMatrix<f64>) -> DMatrix<f64> {
+    if let Some(chol) = cov.clone().cholesky() {
+        return chol.l();
+    }
+    let eig = cov.clone().symmetric_eigen();
+    let roots = eig.eigenvalues.map(|v| v.max(0.0).sqrt());
+    &eig.eigenvectors * DMatrix::from_diagonal(&roots)
+}
+
+pub(crate) fn split_joint(s: &DVector<f64>, nx: usize) -> (DVector<f64>, DVector<f64>) {
+    (
+        s.rows(0, nx).into_owned(),
+        s.rows(nx, s.len() - nx).into_owned(),
+    )
+}
+
+/// `g(x)` for plants that observe their first `ny` states directly.
+pub(crate) fn observe_leading_states(x: &[f64], out: &mut [f64]) {
+    let ny = out.len();
+    out.copy_from_slice(&x[..ny]);
+}
+
+/// `∂g/∂x` for plants that observe their first `ny` states directly.
+pub(crate) fn leading_states_jacobian(gx: &mut DMatrix<f64>) {
+    gx.fill(0.0);
+    gx.fill_diagonal(1.0);
+}
+
+pub(crate) fn fill_zero(matrices: &mut [DMatrix<f64>]) {
+    for m in matrices.iter_mut() {
+        m.fill(0.0);
+    }
+}
