@@ -5,7 +5,10 @@
 use nalgebra::{DMatrix, DVector, Matrix4};
 use std::f64::consts::PI;
 
-use crate::plant::{fill_zero, leading_states_jacobian, observe_leading_states, Bounds, Dims, Gaussian, Plant, PlantSpec};
+use crate::plant::{
+    Bounds, Dims, Gaussian, Plant, PlantSpec, fill_zero, leading_states_jacobian,
+    observe_leading_states,
+};
 
 const DT: f64 = 0.1;
 const NX: usize = 4;
@@ -34,8 +37,18 @@ impl Aircraft {
         let mut prior_var = vec![1e-5; NX];
         prior_var.extend([10.0; 8]);
         let spec = PlantSpec {
-            name: if full_observation { "aircraft-full" } else { "aircraft-partial" }.to_owned(),
-            dims: Dims { nx: NX, ntheta: 8, na: 2, ny },
+            name: if full_observation {
+                "aircraft-full"
+            } else {
+                "aircraft-partial"
+            }
+            .to_owned(),
+            dims: Dims {
+                nx: NX,
+                ntheta: 8,
+                na: 2,
+                ny,
+            },
             prior: Gaussian {
                 mean: DVector::from_vec(vec![
                     1.0, 0.5, 0.1, 0.05, -0.05, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0,
@@ -93,7 +106,11 @@ impl Plant for Aircraft {
         fa.fill(0.0);
         for i in 0..NX {
             for j in 0..NX {
-                let a_ij = if j == 0 { theta[i] } else { self.known_a[(i, j)] };
+                let a_ij = if j == 0 {
+                    theta[i]
+                } else {
+                    self.known_a[(i, j)]
+                };
                 fx[(i, j)] = f64::from(u8::from(i == j)) + DT * a_ij;
             }
             ftheta[(i, i)] = DT * x[0];

@@ -6,7 +6,10 @@ use nalgebra::{DMatrix, DVector, SVector};
 use num_dual::{Dual2SVec64, DualNum, DualSVec64, gradient, hessian};
 use std::f64::consts::{FRAC_PI_2, PI};
 
-use crate::plant::{fill_zero, leading_states_jacobian, observe_leading_states, Bounds, Dims, Gaussian, Plant, PlantSpec, sample_gaussian, split_joint};
+use crate::plant::{
+    Bounds, Dims, Gaussian, Plant, PlantSpec, fill_zero, leading_states_jacobian,
+    observe_leading_states, sample_gaussian, split_joint,
+};
 
 const DT: f64 = 0.1;
 const CART_MASS: f64 = 1.0;
@@ -49,13 +52,22 @@ impl CartPole {
         };
         let ny = if full_observation { 4 } else { 2 };
         let name = match variant {
-            CartPoleVariant::Paper { full_observation: true } => "cartpole-full",
-            CartPoleVariant::Paper { full_observation: false } => "cartpole-partial",
+            CartPoleVariant::Paper {
+                full_observation: true,
+            } => "cartpole-full",
+            CartPoleVariant::Paper {
+                full_observation: false,
+            } => "cartpole-partial",
             CartPoleVariant::Upright => "cartpole-upright",
         };
         let spec = PlantSpec {
             name: name.to_owned(),
-            dims: Dims { nx: 4, ntheta: 1, na: 1, ny },
+            dims: Dims {
+                nx: 4,
+                ntheta: 1,
+                na: 1,
+                ny,
+            },
             prior: Gaussian {
                 mean: DVector::from_vec(vec![0.0, angle, 0.0, 0.0, 2.0]),
                 cov: DMatrix::from_diagonal(&DVector::from_vec(vec![1e-4, 1e-4, 1e-4, 1e-4, 2.0])),
@@ -72,7 +84,12 @@ impl CartPole {
 }
 
 /// `[p̈, ψ̈]` of the paper's equations, `h = m_c + m_p sin²ψ`.
-fn accelerations<D: DualNum<Primitive = f64> + Copy>(psi: D, omega: D, mass: D, force: D) -> [D; 2] {
+fn accelerations<D: DualNum<Primitive = f64> + Copy>(
+    psi: D,
+    omega: D,
+    mass: D,
+    force: D,
+) -> [D; 2] {
     let (sin, cos) = (psi.sin(), psi.cos());
     let h = mass * sin * sin + CART_MASS;
     let omega_sq = omega * omega;
@@ -178,5 +195,9 @@ impl Plant for CartPole {
 /// Wraps an angle to `(−π, π]`.
 pub fn wrap_angle(angle: f64) -> f64 {
     let wrapped = angle.rem_euclid(2.0 * PI);
-    if wrapped > PI { wrapped - 2.0 * PI } else { wrapped }
+    if wrapped > PI {
+        wrapped - 2.0 * PI
+    } else {
+        wrapped
+    }
 }

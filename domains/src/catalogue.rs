@@ -28,10 +28,15 @@ pub struct UnknownName {
     pub known: String,
 }
 
-pub fn build_plant(domain: Domain, observability: Observability) -> Result<Box<dyn Plant>, UnknownName> {
+pub fn build_plant(
+    domain: Domain,
+    observability: Observability,
+) -> Result<Box<dyn Plant>, UnknownName> {
     let full = observability == Observability::Full;
     Ok(match domain {
-        Domain::Cartpole => Box::new(CartPole::new(CartPoleVariant::Paper { full_observation: full })),
+        Domain::Cartpole => Box::new(CartPole::new(CartPoleVariant::Paper {
+            full_observation: full,
+        })),
         Domain::CartpoleUpright if full => Box::new(CartPole::new(CartPoleVariant::Upright)),
         Domain::CartpoleUpright => {
             return Err(UnknownName {

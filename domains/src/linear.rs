@@ -30,7 +30,13 @@ impl LinearPlant {
         assert_eq!(ftheta.shape(), (d.nx, d.ntheta), "F_θ");
         assert_eq!(fa.shape(), (d.nx, d.na), "F_a");
         assert_eq!(c.shape(), (d.ny, d.nx), "C");
-        Self { spec, fx, ftheta, fa, c }
+        Self {
+            spec,
+            fx,
+            ftheta,
+            fa,
+            c,
+        }
     }
 }
 
@@ -54,7 +60,11 @@ impl Plant for LinearPlant {
 
     fn observe(&self, x: &[f64], out: &mut [f64]) {
         for (i, o) in out.iter_mut().enumerate() {
-            *o = x.iter().enumerate().map(|(j, xj)| self.c[(i, j)] * xj).sum();
+            *o = x
+                .iter()
+                .enumerate()
+                .map(|(j, xj)| self.c[(i, j)] * xj)
+                .sum();
         }
     }
 

@@ -48,7 +48,10 @@ fn central_difference(z: &[f64], k: usize, eval: impl Fn(&[f64]) -> Vec<f64>) ->
     plus[k] += h;
     minus[k] -= h;
     let (fp, fm) = (eval(&plus), eval(&minus));
-    fp.iter().zip(&fm).map(|(p, m)| (p - m) / (2.0 * h)).collect()
+    fp.iter()
+        .zip(&fm)
+        .map(|(p, m)| (p - m) / (2.0 * h))
+        .collect()
 }
 
 struct Derivatives {
@@ -75,8 +78,10 @@ fn jacobian_in_z(plant: &dyn Plant, z: &[f64]) -> DMatrix<f64> {
     let j = jacobians(plant, z);
     let mut out = DMatrix::zeros(j.fx.nrows(), z.len());
     out.columns_mut(0, j.fx.ncols()).copy_from(&j.fx);
-    out.columns_mut(j.fx.ncols(), j.ftheta.ncols()).copy_from(&j.ftheta);
-    out.columns_mut(j.fx.ncols() + j.ftheta.ncols(), j.fa.ncols()).copy_from(&j.fa);
+    out.columns_mut(j.fx.ncols(), j.ftheta.ncols())
+        .copy_from(&j.ftheta);
+    out.columns_mut(j.fx.ncols() + j.ftheta.ncols(), j.fa.ncols())
+        .copy_from(&j.fa);
     out
 }
 
@@ -152,7 +157,11 @@ fn observation_jacobians_and_hessians_match_central_differences() {
         for k in 0..d.nx {
             let numeric = central_difference(&x, k, observe);
             for (i, fd) in numeric.iter().enumerate() {
-                assert_close(&format!("{} ∂g{i}/∂x{k}", plant.spec().name), gx[(i, k)], *fd);
+                assert_close(
+                    &format!("{} ∂g{i}/∂x{k}", plant.spec().name),
+                    gx[(i, k)],
+                    *fd,
+                );
             }
             let numeric = central_difference(&x, k, |x| {
                 let mut g = DMatrix::zeros(d.ny, d.nx);
@@ -181,6 +190,8 @@ fn cartpole_truth_respects_minimum_pole_mass() {
 
 #[test]
 fn cartpole_upright_has_no_partial_variant() {
-    let err = build_plant(Domain::CartpoleUpright, Observability::Partial).err().unwrap();
+    let err = build_plant(Domain::CartpoleUpright, Observability::Partial)
+        .err()
+        .unwrap();
     assert_eq!(err.field, "observability");
 }

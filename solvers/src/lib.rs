@@ -1,1 +1,15 @@
+//! Estimators and planners of miac-bench (SPEC §4). A solver is a `Planner` plus an
+//! `Estimator`; both read a plant only through `domains::Plant`. Nothing here knows the harness,
+//! files or recordings.
 
+mod belief;
+mod cost;
+mod ekf;
+mod planner;
+mod random;
+
+pub use belief::{Belief, BeliefError};
+pub use cost::{Cost, CostError, UncertaintyMeasure};
+pub use ekf::{CovarianceStep, Ekf, Estimator, EstimatorError};
+pub use planner::{Plan, PlanError, PlanReport, Planner, PredictedHorizon, Termination};
+pub use random::RandomPlanner;

@@ -1,0 +1,80 @@
+//! The Gaussian belief `b = N(μ, Σ)` over the joint state `s = [x, θ]` (paper eq. for `b(s)`),
+//! and the scores read off it (SPEC §5).
+
+use domains::Gaussian;
+use nalgebra::{DMatrix, DMatrixView, DVector, DVectorView};
+use std::f64::consts::PI;
+use thiserror::Error;
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Belief {
+    pub mean: DVector<f64>,
+    pub cov: DMatrix<f64>,
+    nx: usize,
+}
+
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum BeliefError {
+    #[error("Σθθ is not positive definite")]
+    ParameterCovarianceNotPositiveDefinite,
+}
+
+impl Belief {
+    pub fn new(mean: DVector<f64>, cov: DMatrix<f64>, nx: usize) -> Self {
+        Self { mean, cov, nx }
+    }
+
+    pub fn from_prior(prior: &Gaussian, nx: usize) -> Self {
+        Self::new(prior.mean.clone(), prior.cov.clone(), nx)
+    }
+
+    pub fn nx(&self) -> usize {
+        self.nx
+    }
+
+    pub fn ntheta(&self) -> usize {
+        self.mean.len() - self.nx
+    }
+
+    pub fn state_mean(&self) -> DVectorView<'_, f64> {
+        self.mean.rows(0, self.nx)
+    }
+
+    pub fn theta_mean(&self) -> DVectorView<'_, f64> {
+        self.mean.rows(self.nx, self.ntheta())
+    }
+
+    pub fn theta_cov(&self) -> DMatrixView<'_, f64> {
+        let nt = self.ntheta();
+        self.cov.view((self.nx, self.nx), (nt, nt))
+    }
+
+    /// `tr(Σθθ)`.
+    pub fn theta_trace(&self) -> f64 {
+        self.theta_cov().trace()
+    }
+
+    /// `log N(θ_true; μθ, Σθθ)`, the full multivariate density (SPEC §5).
+    pub fn theta_log_density(&self, theta_true: &[f64]) -> Result<f64, BeliefError> {
+        let chol = self
+            .theta_cov()
+            .into_owned()
+            .cholesky()
+            .ok_or(BeliefError::ParameterCovarianceNotPositiveDefinite)?;
+        let error = DVector::from_column_slice(theta_true) - self.theta_mean();
+        let whitened = chol
+            .l()
+            .solve_lower_triangular(&error)
+            .expect("Cholesky factor is invertible");
+        let log_det: f64 = chol.l().diagonal().iter().map(|d| 2.0 * d.ln()).sum();
+        let k = theta_true.len() as f64;
+        Ok(-0.5 * (whitened.norm_squared() + log_det + k * (2.0 * PI).ln()))
+    }
+
+    pub fn is_finite(&self) -> bool {
+        self.mean
+            .iter()
+            .chain(self.cov.iter())
+            .all(|v| v.is_finite())
+    }
+}

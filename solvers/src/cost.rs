@@ -1,0 +1,124 @@
+//! Costs seen by planners (SPEC §3, the paper's `R_t(b, a)`): a quadratic stage cost on the mean
+//! and the input, and a terminal cost on the mean plus an uncertainty measure of `Σ`.
+
+use nalgebra::{DMatrix, DVector};
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+/// How the terminal cost measures the uncertainty `H(Σθθ)` (SPEC §3).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum UncertaintyMeasure {
+    /// The paper's `Σ_ij Λ_ij Σ_ij²` over the Σθθ block.
+    #[default]
+    Quadratic,
+    /// `tr(Σθθ)`.
+    Trace,
+    /// `log det Σθθ`, Shannon entropy up to constants.
+    Logdet,
+}
+
+/// Diagonal weights and the goal; `λrest` always weighs the squares of the entries of `Σ` outside
+/// the Σθθ block, `λθ` weighs the chosen measure of Σθθ.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Cost {
+    pub goal: DVector<f64>,
+    pub state_weight: DVector<f64>,
+    pub input_weight: DVector<f64>,
+    pub terminal_weight: DVector<f64>,
+    pub measure: UncertaintyMeasure,
+    pub lambda_theta: f64,
+    pub lambda_rest: f64,
+}
+
+#[derive(Debug, Error, PartialEq)]
+#[error("{field}: {problem}")]
+pub struct CostError {
+    pub field: &'static str,
+    pub problem: String,
+}
+
+impl Cost {
+    /// Checks sizes against the plant and that every weight is finite and non-negative.
+    pub fn validate(&self, nx: usize, na: usize) -> Result<(), CostError> {
+        let check = |field: &'static str, v: &DVector<f64>, len: usize| -> Result<(), CostError> {
+            if v.len() != len {
+                return Err(CostError {
+                    field,
+                    problem: format!("has {} entries, the plant needs {len}", v.len()),
+                });
+            }
+            check_weights(field, v.iter().copied())
+        };
+        check("goal", &self.goal, nx)?;
+        check("q", &self.state_weight, nx)?;
+        check("r", &self.input_weight, na)?;
+        check("q_terminal", &self.terminal_weight, nx)?;
+        check_weights("lambda_theta", [self.lambda_theta].into_iter())?;
+        check_weights("lambda_rest", [self.lambda_rest].into_iter())
+    }
+
+    /// `(x − x_goal)ᵀ Q (x − x_goal) + aᵀ R a`, used on beliefs by planners and on the true
+    /// states by the scorer.
+    pub fn stage(&self, x: &[f64], a: &[f64]) -> f64 {
+        weighted_distance(&self.state_weight, x, self.goal.as_slice())
+            + weighted_norm(&self.input_weight, a)
+    }
+
+    /// `(μx − x_goal)ᵀ Q_N (μx − x_goal)`, the mean part of the terminal cost.
+    pub fn terminal_state(&self, x: &[f64]) -> f64 {
+        weighted_distance(&self.terminal_weight, x, self.goal.as_slice())
+    }
+
+    /// The uncertainty part of the terminal cost; `None` if `logdet` meets a Σθθ that is not
+    /// positive definite.
+    pub fn uncertainty(&self, cov: &DMatrix<f64>, nx: usize) -> Option<f64> {
+        let n = cov.nrows();
+        let mut rest = 0.0;
+        let mut quadratic_theta = 0.0;
+        for j in 0..n {
+            for i in 0..n {
+                let sq = cov[(i, j)] * cov[(i, j)];
+                if i >= nx && j >= nx {
+                    quadratic_theta += sq
+                } else {
+                    rest += sq
+                }
+            }
+        }
+        let theta_term = match self.measure {
+            UncertaintyMeasure::Quadratic => quadratic_theta,
+            UncertaintyMeasure::Trace => (nx..n).map(|i| cov[(i, i)]).sum(),
+            UncertaintyMeasure::Logdet => {
+                let block = cov.view((nx, nx), (n - nx, n - nx)).into_owned();
+                let chol = block.cholesky()?;
+                chol.l().diagonal().iter().map(|d| 2.0 * d.ln()).sum()
+            }
+        };
+        Some(self.lambda_theta * theta_term + self.lambda_rest * rest)
+    }
+}
+
+fn check_weights(field: &'static str, values: impl Iterator<Item = f64>) -> Result<(), CostError> {
+    for v in values {
+        if !v.is_finite() || v < 0.0 {
+            return Err(CostError {
+                field,
+                problem: format!("{v} is not allowed; weights must be finite and ≥ 0"),
+            });
+        }
+    }
+    Ok(())
+}
+
+fn weighted_distance(weight: &DVector<f64>, x: &[f64], goal: &[f64]) -> f64 {
+    weight
+        .iter()
+        .zip(x.iter().zip(goal))
+        .map(|(w, (xi, gi))| w * (xi - gi) * (xi - gi))
+        .sum()
+}
+
+fn weighted_norm(weight: &DVector<f64>, a: &[f64]) -> f64 {
+    weight.iter().zip(a).map(|(w, ai)| w * ai * ai).sum()
+}

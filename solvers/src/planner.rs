@@ -1,0 +1,66 @@
+//! The `Planner` trait: receding-horizon control from the current belief (paper Algorithm 1's
+//! outer loop). A planner may keep warm-start state between the steps of one episode; the harness
+//! builds a fresh planner for every rollout.
+
+use nalgebra::DVector;
+use rand::RngCore;
+use thiserror::Error;
+
+use crate::belief::Belief;
+
+/// Why a plan stopped iterating.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "kebab-case")]
+pub enum Termination {
+    /// `max|δa|` fell below the tolerance.
+    Converged,
+    MaxIterations,
+    /// No step size gave a real decrease of the cost.
+    LineSearchFailed,
+    /// Regularisation rose to its cap without a positive definite `Q_uu`.
+    RegularisationExhausted,
+    /// The planner does not iterate (e.g. random inputs).
+    NotIterative,
+}
+
+/// What the planner expects to happen over its horizon, for recordings.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct PredictedHorizon {
+    /// Predicted joint means, `horizon + 1` of them starting at the current belief.
+    pub means: Vec<DVector<f64>>,
+    /// Predicted `tr(Σθθ)` along the horizon.
+    pub theta_traces: Vec<f64>,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlanReport {
+    pub termination: Termination,
+    pub iterations: usize,
+    pub predicted: Option<PredictedHorizon>,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Plan {
+    /// The input to apply now; always inside the plant's bounds.
+    pub action: DVector<f64>,
+    pub report: PlanReport,
+}
+
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum PlanError {
+    #[error("the planner produced no finite input: {0}")]
+    NonFinite(String),
+}
+
+pub trait Planner: Send {
+    /// Chooses the input for episode step `step` from `belief`. `rng` is the planner's own stream
+    /// of the seed, so random planners stay reproducible and never touch the plant's noise.
+    fn plan(
+        &mut self,
+        belief: &Belief,
+        step: usize,
+        rng: &mut dyn RngCore,
+    ) -> Result<Plan, PlanError>;
+}

@@ -1,0 +1,145 @@
+//! The EKF against the exact Kalman filter on a linear-Gaussian plant, and its covariance
+//! staying symmetric positive definite.
+
+use std::sync::Arc;
+
+use domains::{Bounds, Dims, Gaussian, LinearPlant, Plant, PlantSpec};
+use nalgebra::{DMatrix, DVector};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+use solvers::{Belief, Ekf, Estimator};
+
+fn random_matrix(rng: &mut ChaCha8Rng, rows: usize, cols: usize, scale: f64) -> DMatrix<f64> {
+    DMatrix::from_fn(rows, cols, |_, _| {
+        scale * rng.sample::<f64, _>(StandardNormal)
+    })
+}
+
+fn spd(rng: &mut ChaCha8Rng, n: usize) -> DMatrix<f64> {
+    let m = random_matrix(rng, n, n, 0.5);
+    &m * m.transpose() + DMatrix::identity(n, n) * 0.1
+}
+
+/// x' = F_x x + F_θ θ + F_a a with 3 states, 2 parameters, 2 inputs, 2 observations.
+fn linear_plant(rng: &mut ChaCha8Rng) -> LinearPlant {
+    let dims = Dims {
+        nx: 3,
+        ntheta: 2,
+        na: 2,
+        ny: 2,
+    };
+    let spec = PlantSpec {
+        name: "linear".into(),
+        dims,
+        prior: Gaussian {
+            mean: DVector::from_fn(5, |i, _| i as f64 * 0.3),
+            cov: spd(rng, 5),
+        },
+        process_noise: spd(rng, 3),
+        parameter_noise: DMatrix::identity(2, 2) * 1e-3,
+        observation_noise: spd(rng, 2),
+        bounds: Bounds::symmetric(1.0, 2),
+        episode_length: 30,
+        goal: DVector::zeros(3),
+    };
+    LinearPlant::new(
+        spec,
+        random_matrix(rng, 3, 3, 0.4) + DMatrix::identity(3, 3) * 0.8,
+        random_matrix(rng, 3, 2, 0.3),
+        random_matrix(rng, 3, 2, 0.5),
+        random_matrix(rng, 2, 3, 1.0),
+    )
+}
+
+/// The textbook Kalman filter on the joint linear system, written independently of the EKF.
+struct KalmanFilter {
+    f: DMatrix<f64>,
+    g: DMatrix<f64>,
+    h: DMatrix<f64>,
+    q: DMatrix<f64>,
+    r: DMatrix<f64>,
+    mean: DVector<f64>,
+    cov: DMatrix<f64>,
+}
+
+impl KalmanFilter {
+    fn new(
+        plant: &LinearPlant,
+        fx: &DMatrix<f64>,
+        ftheta: &DMatrix<f64>,
+        fa: &DMatrix<f64>,
+        c: &DMatrix<f64>,
+    ) -> Self {
+        let spec = plant.spec();
+        let (nx, nt) = (spec.dims.nx, spec.dims.ntheta);
+        let mut f = DMatrix::identity(nx + nt, nx + nt);
+        f.view_mut((0, 0), (nx, nx)).copy_from(fx);
+        f.view_mut((0, nx), (nx, nt)).copy_from(ftheta);
+        let mut g = DMatrix::zeros(nx + nt, fa.ncols());
+        g.view_mut((0, 0), (nx, fa.ncols())).copy_from(fa);
+        let mut h = DMatrix::zeros(c.nrows(), nx + nt);
+        h.view_mut((0, 0), (c.nrows(), nx)).copy_from(c);
+        Self {
+            f,
+            g,
+            h,
+            q: spec.joint_process_noise(),
+            r: spec.observation_noise.clone(),
+            mean: spec.prior.mean.clone(),
+            cov: spec.prior.cov.clone(),
+        }
+    }
+
+    fn update(&mut self, a: &DVector<f64>, o: &DVector<f64>) {
+        let mean = &self.f * &self.mean + &self.g * a;
+        let cov = &self.f * &self.cov * self.f.transpose() + &self.q;
+        let s = &self.h * &cov * self.h.transpose() + &self.r;
+        let k = &cov * self.h.transpose() * s.try_inverse().unwrap();
+        self.mean = &mean + &k * (o - &self.h * &mean);
+        self.cov = (DMatrix::identity(mean.len(), mean.len()) - &k * &self.h) * cov;
+    }
+}
+
+fn max_relative_difference(a: &[f64], b: &[f64]) -> f64 {
+    let scale = b.iter().fold(1.0_f64, |m, v| m.max(v.abs()));
+    a.iter()
+        .zip(b)
+        .fold(0.0_f64, |m, (x, y)| m.max((x - y).abs()))
+        / scale
+}
+
+#[test]
+fn ekf_matches_kalman_filter_on_linear_plant() {
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let plant = linear_plant(&mut rng);
+    let d = plant.spec().dims;
+    let (mut fx, mut ft, mut fa, mut c) = (
+        DMatrix::zeros(d.nx, d.nx),
+        DMatrix::zeros(d.nx, d.ntheta),
+        DMatrix::zeros(d.nx, d.na),
+        DMatrix::zeros(d.ny, d.nx),
+    );
+    plant.dynamics_jacobians(&[0.0; 3], &[0.0; 2], &[0.0; 2], &mut fx, &mut ft, &mut fa);
+    plant.observation_jacobian(&[0.0; 3], &mut c);
+    let mut kf = KalmanFilter::new(&plant, &fx, &ft, &fa, &c);
+    let prior = Belief::from_prior(&plant.spec().prior, d.nx);
+    let mut ekf = Ekf::new(Arc::new(plant), prior);
+    for step in 0..50 {
+        let a = DVector::from_fn(2, |_, _| rng.random_range(-1.0..1.0));
+        let o = DVector::from_fn(2, |_, _| rng.sample::<f64, _>(StandardNormal));
+        kf.update(&a, &o);
+        ekf.update(&a, &o).unwrap();
+        let b = ekf.belief();
+        let mean_diff = max_relative_difference(b.mean.as_slice(), kf.mean.as_slice());
+        let cov_diff = max_relative_difference(b.cov.as_slice(), kf.cov.as_slice());
+        assert!(
+            mean_diff < 1e-12,
+            "step {step}: mean differs by {mean_diff:e}"
+        );
+        assert!(
+            cov_diff < 1e-12,
+            "step {step}: covariance differs by {cov_diff:e}"
+        );
+    }
+}
