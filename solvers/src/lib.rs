@@ -7,9 +7,11 @@ mod cost;
 mod ekf;
 mod planner;
 mod random;
+mod settings;
 
 pub use belief::{Belief, BeliefError};
 pub use cost::{Cost, CostError, UncertaintyMeasure};
 pub use ekf::{CovarianceStep, Ekf, Estimator, EstimatorError};
 pub use planner::{Plan, PlanError, PlanReport, Planner, PredictedHorizon, Termination};
 pub use random::RandomPlanner;
+pub use settings::{BilqrSettings, MpcSettings, SettingsError};
