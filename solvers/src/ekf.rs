@@ -62,10 +62,10 @@ pub struct CovarianceStep {
     pub cov: DMatrix<f64>,
     innovation_chol: Option<Cholesky<f64, Dyn>>,
     // Transposed copies: nalgebra's gemm has no `A Bᵀ` form.
-    a_t: DMatrix<f64>,
+    pub(crate) a_t: DMatrix<f64>,
     c_t: DMatrix<f64>,
     gain_t: DMatrix<f64>,
-    gain_complement_t: DMatrix<f64>,
+    pub(crate) gain_complement_t: DMatrix<f64>,
     nn: DMatrix<f64>,
     n_ny: DMatrix<f64>,
 }
@@ -94,7 +94,7 @@ impl CovarianceStep {
             gain: DMatrix::zeros(n, d.ny),
             gain_complement: DMatrix::zeros(n, n),
             cov: DMatrix::zeros(n, n),
-            innovation_chol: Some(Cholesky::new_unchecked(DMatrix::zeros(d.ny, d.ny))),
+            innovation_chol: Some(Cholesky::pack_dirty(DMatrix::zeros(d.ny, d.ny))),
             a_t: DMatrix::zeros(n, n),
             c_t: DMatrix::zeros(n, d.ny),
             gain_t: DMatrix::zeros(d.ny, n),
@@ -154,13 +154,13 @@ impl CovarianceStep {
             .innovation_chol
             .take()
             .expect("restored after every use")
-            .unpack();
+            .unpack_dirty();
         s.copy_from(&self.v);
         s.gemm(1.0, &self.c, &self.n_ny, 1.0);
         let Some(chol) = Cholesky::new(s) else {
             // The buffer went with the failed factorisation; failures may allocate.
             let ny = self.v.nrows();
-            self.innovation_chol = Some(Cholesky::new_unchecked(DMatrix::zeros(ny, ny)));
+            self.innovation_chol = Some(Cholesky::pack_dirty(DMatrix::zeros(ny, ny)));
             return Err(EstimatorError::InnovationNotPositiveDefinite);
         };
         self.gain_t.tr_copy_from(&self.n_ny);

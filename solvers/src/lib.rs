@@ -3,6 +3,8 @@
 //! files or recordings.
 
 mod belief;
+mod bilqr;
+mod box_qp;
 mod cost;
 mod ekf;
 mod planner;
@@ -10,6 +12,8 @@ mod random;
 mod settings;
 
 pub use belief::{Belief, BeliefError};
+pub use bilqr::{BeliefDynamics, Bilqr, VechLayout};
+pub use box_qp::{BoxQp, NotPositiveDefinite};
 pub use cost::{Cost, CostError, UncertaintyMeasure};
 pub use ekf::{CovarianceStep, Ekf, Estimator, EstimatorError};
 pub use planner::{Plan, PlanError, PlanReport, Planner, PredictedHorizon, Termination};

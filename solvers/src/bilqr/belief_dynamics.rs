@@ -1,0 +1,240 @@
+//! Belief dynamics `b' = F(b, a)` of BiLQR (paper eq. for `F` and `Σ_{t+1}`) and their exact
+//! Jacobians `Ã = ∂F/∂b`, `B̃ = ∂F/∂a` (paper eq. `superAB`, with the terms the paper omits).
+//!
+//! The belief vector is `b = [μ, vech(Σ)]`, `vech` the upper triangle column by column, so Σ stays
+//! symmetric by construction. The covariance goes through one EKF step with the
+//! maximum-likelihood observation. At the optimal gain the Joseph form is stationary in `K`, so
+//! `dΣ' = L dΣp Lᵀ − K dC Σp Lᵀ − (K dC Σp Lᵀ)ᵀ` with `L = I − K C` and
+//! `dΣp = dA Σ Aᵀ + A Σ dAᵀ + A dΣ Aᵀ`: `dA` comes from the plant's Hessians (the mean and the
+//! input move `A`), `dC` from the observation Hessians at the predicted mean.
+
+use domains::Plant;
+use nalgebra::{DMatrix, DVector};
+
+use crate::ekf::{CovarianceStep, EstimatorError};
+
+/// Index bookkeeping between `Σ` and `vech(Σ)`.
+#[derive(Debug, Clone)]
+pub struct VechLayout {
+    n: usize,
+    pairs: Vec<(usize, usize)>,
+}
+
+impl VechLayout {
+    pub fn new(n: usize) -> Self {
+        let pairs = (0..n).flat_map(|j| (0..=j).map(move |i| (i, j))).collect();
+        Self { n, pairs }
+    }
+
+    /// Number of covariance entries, `n(n+1)/2`.
+    pub fn len(&self) -> usize {
+        self.pairs.len()
+    }
+
+    /// `(i, j)` with `i ≤ j` of each vech entry.
+    pub fn pairs(&self) -> &[(usize, usize)] {
+        &self.pairs
+    }
+
+    pub fn pack(&self, cov: &DMatrix<f64>, out: &mut [f64]) {
+        for (o, (i, j)) in out.iter_mut().zip(&self.pairs) {
+            *o = cov[(*i, *j)];
+        }
+    }
+
+    pub fn unpack(&self, vech: &[f64], cov: &mut DMatrix<f64>) {
+        debug_assert_eq!(cov.nrows(), self.n);
+        for (v, (i, j)) in vech.iter().zip(&self.pairs) {
+            cov[(*i, *j)] = *v;
+            cov[(*j, *i)] = *v;
+        }
+    }
+}
+
+/// Preallocated workspace for `F` and its Jacobians on one plant.
+pub struct BeliefDynamics {
+    n: usize,
+    nx: usize,
+    na: usize,
+    layout: VechLayout,
+    ekf: CovarianceStep,
+    cov: DMatrix<f64>,
+    dynamics_hessians: Vec<DMatrix<f64>>,
+    observation_hessians: Vec<DMatrix<f64>>,
+    /// `G = L A`: the covariance block of `Ã` is `vech(G dΣ Gᵀ)`.
+    g: DMatrix<f64>,
+    d_a: DMatrix<f64>,
+    d_c: DMatrix<f64>,
+    d_mean: DVector<f64>,
+    d_pred: DMatrix<f64>,
+    d_post: DMatrix<f64>,
+    tmp: DMatrix<f64>,
+    tmp2: DMatrix<f64>,
+}
+
+impl BeliefDynamics {
+    pub fn new(plant: &dyn Plant) -> Self {
+        let d = plant.spec().dims;
+        let n = d.n();
+        let nn = || DMatrix::zeros(n, n);
+        Self {
+            n,
+            nx: d.nx,
+            na: d.na,
+            layout: VechLayout::new(n),
+            ekf: CovarianceStep::new(plant),
+            cov: nn(),
+            dynamics_hessians: vec![DMatrix::zeros(d.nz(), d.nz()); d.nx],
+            observation_hessians: vec![DMatrix::zeros(d.nx, d.nx); d.ny],
+            g: nn(),
+            d_a: nn(),
+            d_c: DMatrix::zeros(d.ny, n),
+            d_mean: DVector::zeros(n),
+            d_pred: nn(),
+            d_post: nn(),
+            tmp: nn(),
+            tmp2: nn(),
+        }
+    }
+
+    pub fn layout(&self) -> &VechLayout {
+        &self.layout
+    }
+
+    /// Size of the belief vector, `n + n(n+1)/2`.
+    pub fn belief_len(&self) -> usize {
+        self.n + self.layout.len()
+    }
+
+    pub fn n(&self) -> usize {
+        self.n
+    }
+
+    pub fn nx(&self) -> usize {
+        self.nx
+    }
+
+    /// `next = F(b, a)`.
+    pub fn step(
+        &mut self,
+        plant: &dyn Plant,
+        b: &DVector<f64>,
+        a: &[f64],
+        next: &mut DVector<f64>,
+    ) -> Result<(), EstimatorError> {
+        let n = self.n;
+        self.layout.unpack(&b.as_slice()[n..], &mut self.cov);
+        self.ekf.predict_mean(plant, &b.as_slice()[..n], a);
+        self.ekf.predict_cov(&self.cov);
+        self.ekf.update_cov(plant)?;
+        next.rows_mut(0, n).copy_from(&self.ekf.predicted_mean);
+        self.layout
+            .pack(&self.ekf.cov, &mut next.as_mut_slice()[n..]);
+        Ok(())
+    }
+
+    /// `next = F(b, a)` together with `Ã = ∂F/∂b` (nb×nb) and `B̃ = ∂F/∂a` (nb×na).
+    pub fn linearize(
+        &mut self,
+        plant: &dyn Plant,
+        b: &DVector<f64>,
+        a: &[f64],
+        next: &mut DVector<f64>,
+        a_tilde: &mut DMatrix<f64>,
+        b_tilde: &mut DMatrix<f64>,
+    ) -> Result<(), EstimatorError> {
+        self.step(plant, b, a, next)?;
+        let (n, nx) = (self.n, self.nx);
+        let (x, theta) = b.as_slice()[..n].split_at(nx);
+        plant.dynamics_hessians(x, theta, a, &mut self.dynamics_hessians);
+        plant.observation_hessians(
+            &self.ekf.predicted_mean.as_slice()[..nx],
+            &mut self.observation_hessians,
+        );
+
+        a_tilde.fill(0.0);
+        a_tilde.view_mut((0, 0), (n, n)).copy_from(&self.ekf.a);
+        b_tilde
+            .view_mut((0, 0), (n, self.na))
+            .copy_from(&self.ekf.b);
+        self.fill_covariance_block(a_tilde);
+        for r in 0..n {
+            self.covariance_derivative(r);
+            self.layout
+                .pack(&self.d_post, &mut a_tilde.column_mut(r).as_mut_slice()[n..]);
+        }
+        for j in 0..self.na {
+            self.covariance_derivative(n + j);
+            self.layout
+                .pack(&self.d_post, &mut b_tilde.column_mut(j).as_mut_slice()[n..]);
+        }
+        Ok(())
+    }
+
+    /// `∂vech(Σ')/∂vech(Σ)`: entry `(p, q)` of `vech(G (E_kl + E_lk) Gᵀ)`.
+    fn fill_covariance_block(&mut self, a_tilde: &mut DMatrix<f64>) {
+        let n = self.n;
+        self.g
+            .gemm(1.0, &self.ekf.gain_complement, &self.ekf.a, 0.0);
+        let g = &self.g;
+        for (q, (k, l)) in self.layout.pairs().iter().enumerate() {
+            let mut column = a_tilde.column_mut(n + q);
+            for (p, (i, j)) in self.layout.pairs().iter().enumerate() {
+                column[n + p] = if k == l {
+                    g[(*i, *k)] * g[(*j, *k)]
+                } else {
+                    g[(*i, *k)] * g[(*j, *l)] + g[(*i, *l)] * g[(*j, *k)]
+                };
+            }
+        }
+    }
+
+    /// `d_post = ∂Σ'/∂z_k` for `z = [μ, a]` (the mean or an input moves `A` and `C`).
+    fn covariance_derivative(&mut self, k: usize) {
+        let (n, nx) = (self.n, self.nx);
+        // dA: only the state rows of the joint A depend on z.
+        self.d_a.fill(0.0);
+        for (i, h) in self.dynamics_hessians.iter().enumerate() {
+            for j in 0..n {
+                self.d_a[(i, j)] = h[(j, k)];
+            }
+        }
+        // dΣp = dA Σ Aᵀ + (dA Σ Aᵀ)ᵀ
+        self.tmp.gemm(1.0, &self.d_a, &self.cov, 0.0);
+        self.tmp2.gemm(1.0, &self.tmp, &self.ekf.a_t, 0.0);
+        self.d_pred.tr_copy_from(&self.tmp2);
+        self.d_pred += &self.tmp2;
+        // L dΣp Lᵀ
+        self.tmp
+            .gemm(1.0, &self.ekf.gain_complement, &self.d_pred, 0.0);
+        self.d_post
+            .gemm(1.0, &self.tmp, &self.ekf.gain_complement_t, 0.0);
+
+        // dC from the move of the predicted mean, dμ' = A e_k or B e_j.
+        let column = if k < n {
+            self.ekf.a.column(k)
+        } else {
+            self.ekf.b.column(k - n)
+        };
+        self.d_mean.copy_from(&column);
+        self.d_c.fill(0.0);
+        let mut moves_c = false;
+        for (o, h) in self.observation_hessians.iter().enumerate() {
+            for l in 0..nx {
+                let v: f64 = (0..nx).map(|m| h[(l, m)] * self.d_mean[m]).sum();
+                self.d_c[(o, l)] = v;
+                moves_c |= v != 0.0;
+            }
+        }
+        if moves_c {
+            // − K dC Σp Lᵀ − its transpose
+            self.tmp.gemm(1.0, &self.ekf.gain, &self.d_c, 0.0);
+            self.tmp2.gemm(1.0, &self.tmp, &self.ekf.predicted_cov, 0.0);
+            self.tmp
+                .gemm(1.0, &self.tmp2, &self.ekf.gain_complement_t, 0.0);
+            self.d_post -= &self.tmp;
+            self.tmp2.tr_copy_from(&self.tmp);
+            self.d_post -= &self.tmp2;
+        }
+    }
+}

@@ -1,0 +1,461 @@
+//! BiLQR (Platt et al. 2010, adapted as in the paper's Algorithm 1): receding-horizon iLQR on the
+//! belief dynamics `b' = F(b, a)`. Unlike the reference: exact Jacobians of `F`, a Levenberg
+//! regularised backward pass gated by Cholesky, box-constrained inputs by projected Newton, a
+//! backtracking line search that accepts only a real decrease, warm starts from the previous
+//! step's shifted plan, and a typed termination reason. Iterations do not allocate.
+
+mod belief_dynamics;
+mod objective;
+
+use std::sync::Arc;
+
+use domains::{Bounds, Plant};
+use nalgebra::{DMatrix, DVector};
+use rand::RngCore;
+
+pub use belief_dynamics::{BeliefDynamics, VechLayout};
+
+use crate::box_qp::BoxQp;
+use crate::{
+    Belief, BilqrSettings, Cost, Plan, PlanError, PlanReport, Planner, PredictedHorizon,
+    Termination,
+};
+use objective::{Derivatives, Objective};
+
+/// Levenberg schedule of Tassa et al. (2012): factor grows geometrically on failure.
+const MU_MIN: f64 = 1e-6;
+const MU_MAX: f64 = 1e10;
+const MU_FACTOR: f64 = 1.6;
+/// Step sizes tried by the line search: 1, 1/2, …, 2⁻¹⁰.
+const LINE_SEARCH_STEPS: usize = 11;
+/// Fraction of the predicted decrease a step must realise.
+const ARMIJO: f64 = 1e-4;
+
+/// A nominal belief trajectory with its inputs and cost.
+struct Trajectory {
+    beliefs: Vec<DVector<f64>>,
+    actions: Vec<DVector<f64>>,
+    cost: f64,
+}
+
+impl Trajectory {
+    fn new(horizon: usize, nb: usize, na: usize) -> Self {
+        Self {
+            beliefs: vec![DVector::zeros(nb); horizon + 1],
+            actions: vec![DVector::zeros(na); horizon],
+            cost: f64::INFINITY,
+        }
+    }
+}
+
+/// The iLQR state of one planner: nominal and candidate trajectories, linearisations, gains and
+/// backward-pass buffers, all sized once.
+pub struct Bilqr {
+    plant: Arc<dyn Plant>,
+    settings: BilqrSettings,
+    bounds: Bounds,
+    dynamics: BeliefDynamics,
+    objective: Objective,
+    nominal: Trajectory,
+    candidate: Trajectory,
+    has_warm_start: bool,
+    /// Nominal cost after the rollout and after each accepted step of the last plan.
+    cost_history: Vec<f64>,
+    a_tilde: Vec<DMatrix<f64>>,
+    b_tilde: Vec<DMatrix<f64>>,
+    feedforward: Vec<DVector<f64>>,
+    feedback: Vec<DMatrix<f64>>,
+    derivatives: Derivatives,
+    box_qp: BoxQp,
+    v_b: DVector<f64>,
+    v_bb: DMatrix<f64>,
+    q_b: DVector<f64>,
+    q_a: DVector<f64>,
+    q_bb: DMatrix<f64>,
+    q_ab: DMatrix<f64>,
+    q_aa: DMatrix<f64>,
+    q_aa_reg: DMatrix<f64>,
+    va: DMatrix<f64>,
+    vb: DMatrix<f64>,
+    kq: DMatrix<f64>,
+    cross: DMatrix<f64>,
+    lower: DVector<f64>,
+    upper: DVector<f64>,
+    deviation: DVector<f64>,
+    q_aa_k: DVector<f64>,
+}
+
+impl Bilqr {
+    pub fn new(plant: Arc<dyn Plant>, cost: Cost, settings: BilqrSettings) -> Self {
+        let spec = plant.spec();
+        let (d, horizon) = (spec.dims, settings.horizon);
+        let dynamics = BeliefDynamics::new(plant.as_ref());
+        let (nb, na) = (dynamics.belief_len(), d.na);
+        Self {
+            bounds: spec.bounds.clone(),
+            objective: Objective::new(cost, d.n(), d.nx),
+            nominal: Trajectory::new(horizon, nb, na),
+            candidate: Trajectory::new(horizon, nb, na),
+            has_warm_start: false,
+            cost_history: Vec::with_capacity(settings.max_iterations + 1),
+            a_tilde: vec![DMatrix::zeros(nb, nb); horizon],
+            b_tilde: vec![DMatrix::zeros(nb, na); horizon],
+            feedforward: vec![DVector::zeros(na); horizon],
+            feedback: vec![DMatrix::zeros(na, nb); horizon],
+            derivatives: Derivatives::new(nb, na),
+            box_qp: BoxQp::new(na, nb),
+            v_b: DVector::zeros(nb),
+            v_bb: DMatrix::zeros(nb, nb),
+            q_b: DVector::zeros(nb),
+            q_a: DVector::zeros(na),
+            q_bb: DMatrix::zeros(nb, nb),
+            q_ab: DMatrix::zeros(na, nb),
+            q_aa: DMatrix::zeros(na, na),
+            q_aa_reg: DMatrix::zeros(na, na),
+            va: DMatrix::zeros(nb, nb),
+            vb: DMatrix::zeros(nb, na),
+            kq: DMatrix::zeros(na, nb),
+            cross: DMatrix::zeros(nb, nb),
+            lower: DVector::zeros(na),
+            upper: DVector::zeros(na),
+            deviation: DVector::zeros(nb),
+            q_aa_k: DVector::zeros(na),
+            dynamics,
+            plant,
+            settings,
+        }
+    }
+
+    /// The belief vector `[μ, vech(Σ)]` of a belief.
+    pub fn belief_vector(&self, belief: &Belief) -> DVector<f64> {
+        let n = self.dynamics.n();
+        let mut b = DVector::zeros(self.dynamics.belief_len());
+        b.rows_mut(0, n).copy_from(&belief.mean);
+        self.dynamics
+            .layout()
+            .pack(&belief.cov, &mut b.as_mut_slice()[n..]);
+        b
+    }
+
+    /// The nominal inputs of the last plan, for tests and recordings.
+    pub fn planned_actions(&self) -> &[DVector<f64>] {
+        &self.nominal.actions
+    }
+
+    /// Nominal cost after the rollout and after each accepted step of the last plan.
+    pub fn cost_history(&self) -> &[f64] {
+        &self.cost_history
+    }
+
+    /// Optimises the plan from belief vector `b0`; returns the termination and iterations.
+    pub fn optimise(&mut self, b0: &DVector<f64>) -> Result<(Termination, usize), PlanError> {
+        self.prepare_nominal(b0)?;
+        self.cost_history.clear();
+        self.cost_history.push(self.nominal.cost);
+        let mut mu = 0.0_f64;
+        let mut mu_factor = 1.0_f64;
+        let mut iterations = 0;
+        let termination = loop {
+            if iterations == self.settings.max_iterations {
+                break Termination::MaxIterations;
+            }
+            iterations += 1;
+            self.linearise_nominal();
+            let Some(predicted) = self.backward_pass(mu) else {
+                if !raise(&mut mu, &mut mu_factor) {
+                    break Termination::RegularisationExhausted;
+                }
+                continue;
+            };
+            let largest_step = self
+                .feedforward
+                .iter()
+                .map(|k| k.amax())
+                .fold(0.0, f64::max);
+            if largest_step < self.settings.tolerance {
+                break Termination::Converged;
+            }
+            match self.line_search(predicted) {
+                Some(change) => {
+                    self.cost_history.push(self.nominal.cost);
+                    lower(&mut mu, &mut mu_factor);
+                    if change < self.settings.tolerance {
+                        break Termination::Converged;
+                    }
+                }
+                None => {
+                    if !raise(&mut mu, &mut mu_factor) {
+                        break Termination::LineSearchFailed;
+                    }
+                }
+            }
+        };
+        Ok((termination, iterations))
+    }
+
+    /// Shifts the previous plan by one step (or starts from zero inputs), then rolls it out.
+    fn prepare_nominal(&mut self, b0: &DVector<f64>) -> Result<(), PlanError> {
+        let actions = &mut self.nominal.actions;
+        if self.has_warm_start {
+            actions.rotate_left(1);
+            let last = actions.len() - 1;
+            if last > 0 {
+                let (head, tail) = actions.split_at_mut(last);
+                tail[0].copy_from(&head[last - 1]);
+            }
+        } else {
+            for a in actions.iter_mut() {
+                a.fill(0.0);
+                self.bounds.clamp(a);
+            }
+        }
+        self.nominal.beliefs[0].copy_from(b0);
+        if self.rollout_nominal() {
+            return Ok(());
+        }
+        // A warm start that leads to a non-finite belief is dropped for zero inputs.
+        for a in self.nominal.actions.iter_mut() {
+            a.fill(0.0);
+            self.bounds.clamp(a);
+        }
+        if self.rollout_nominal() {
+            Ok(())
+        } else {
+            Err(PlanError::NonFinite(
+                "the nominal belief trajectory is not finite".into(),
+            ))
+        }
+    }
+
+    fn rollout_nominal(&mut self) -> bool {
+        let plant = self.plant.as_ref();
+        let t = &mut self.nominal;
+        let mut cost = 0.0;
+        for step in 0..t.actions.len() {
+            let (done, rest) = t.beliefs.split_at_mut(step + 1);
+            if self
+                .dynamics
+                .step(plant, &done[step], t.actions[step].as_slice(), &mut rest[0])
+                .is_err()
+            {
+                return false;
+            }
+            cost += self
+                .objective
+                .stage(&done[step], t.actions[step].as_slice());
+        }
+        cost += self.objective.terminal(&t.beliefs[t.actions.len()]);
+        t.cost = cost;
+        cost.is_finite()
+    }
+
+    fn linearise_nominal(&mut self) {
+        let plant = self.plant.as_ref();
+        for step in 0..self.nominal.actions.len() {
+            let (done, rest) = self.nominal.beliefs.split_at_mut(step + 1);
+            // The nominal was rolled out with these inputs, so F succeeds again.
+            let linearised = self.dynamics.linearize(
+                plant,
+                &done[step],
+                self.nominal.actions[step].as_slice(),
+                &mut rest[0],
+                &mut self.a_tilde[step],
+                &mut self.b_tilde[step],
+            );
+            debug_assert!(linearised.is_ok());
+        }
+    }
+
+    /// Gains `k_t`, `K_t` with regularisation `mu`; `None` if some `Q_aa + μI` is not positive
+    /// definite on the free inputs. Returns the predicted decrease terms `(Σ kᵀQ_a, Σ ½kᵀQ_aa k)`.
+    fn backward_pass(&mut self, mu: f64) -> Option<(f64, f64)> {
+        let horizon = self.nominal.actions.len();
+        self.objective
+            .terminal_derivatives(&self.nominal.beliefs[horizon], &mut self.derivatives);
+        self.v_b.copy_from(&self.derivatives.l_b);
+        self.v_bb.fill(0.0);
+        self.v_bb.set_diagonal(&self.derivatives.l_bb);
+        let (mut linear, mut quadratic) = (0.0, 0.0);
+        for t in (0..horizon).rev() {
+            let (a_t, b_t) = (&self.a_tilde[t], &self.b_tilde[t]);
+            let action = &self.nominal.actions[t];
+            self.objective.stage_derivatives(
+                &self.nominal.beliefs[t],
+                action.as_slice(),
+                &mut self.derivatives,
+            );
+            // Q-function of the belief-space Gauss–Newton model.
+            self.q_b.copy_from(&self.derivatives.l_b);
+            self.q_b.gemv_tr(1.0, a_t, &self.v_b, 1.0);
+            self.q_a.copy_from(&self.derivatives.l_a);
+            self.q_a.gemv_tr(1.0, b_t, &self.v_b, 1.0);
+            self.va.gemm(1.0, &self.v_bb, a_t, 0.0);
+            self.vb.gemm(1.0, &self.v_bb, b_t, 0.0);
+            self.q_bb.gemm_tr(1.0, a_t, &self.va, 0.0);
+            for i in 0..self.q_bb.nrows() {
+                self.q_bb[(i, i)] += self.derivatives.l_bb[i];
+            }
+            self.q_ab.gemm_tr(1.0, b_t, &self.va, 0.0);
+            self.q_aa.gemm_tr(1.0, b_t, &self.vb, 0.0);
+            for i in 0..self.q_aa.nrows() {
+                self.q_aa[(i, i)] += self.derivatives.l_aa[i];
+            }
+            crate::ekf::symmetrise(&mut self.q_aa);
+            self.q_aa_reg.copy_from(&self.q_aa);
+            for i in 0..self.q_aa_reg.nrows() {
+                self.q_aa_reg[(i, i)] += mu;
+            }
+            // Box-constrained feedforward from the previous iteration's as the start.
+            self.lower.copy_from(&self.bounds.lower);
+            self.lower -= action;
+            self.upper.copy_from(&self.bounds.upper);
+            self.upper -= action;
+            let k = &mut self.feedforward[t];
+            if self
+                .box_qp
+                .solve(&self.q_aa_reg, &self.q_a, &self.lower, &self.upper, k)
+                .is_err()
+            {
+                return None;
+            }
+            self.box_qp.feedback(&self.q_ab, &mut self.feedback[t]);
+            let (k, big_k) = (&self.feedforward[t], &self.feedback[t]);
+            // Value update valid for any gains (Tassa et al. 2012, eq. 11).
+            self.q_aa_k.gemv(1.0, &self.q_aa, k, 0.0);
+            linear += k.dot(&self.q_a);
+            quadratic += 0.5 * k.dot(&self.q_aa_k);
+            self.v_b.copy_from(&self.q_b);
+            self.v_b.gemv_tr(1.0, big_k, &self.q_aa_k, 1.0);
+            self.v_b.gemv_tr(1.0, big_k, &self.q_a, 1.0);
+            self.v_b.gemv_tr(1.0, &self.q_ab, k, 1.0);
+            self.kq.gemm(1.0, &self.q_aa, big_k, 0.0);
+            self.v_bb.copy_from(&self.q_bb);
+            self.v_bb.gemm_tr(1.0, big_k, &self.kq, 1.0);
+            self.cross.gemm_tr(1.0, big_k, &self.q_ab, 0.0);
+            self.v_bb += &self.cross;
+            self.cross.transpose_mut();
+            self.v_bb += &self.cross;
+            crate::ekf::symmetrise(&mut self.v_bb);
+        }
+        Some((linear, quadratic))
+    }
+
+    /// Tries shrinking steps; on the first real decrease makes the candidate the nominal and
+    /// returns the largest input change, else `None`.
+    fn line_search(&mut self, (linear, quadratic): (f64, f64)) -> Option<f64> {
+        let mut alpha = 1.0;
+        for _ in 0..LINE_SEARCH_STEPS {
+            if self.rollout_candidate(alpha) {
+                let decrease = self.nominal.cost - self.candidate.cost;
+                let predicted = -(alpha * linear + alpha * alpha * quadratic);
+                if decrease > 0.0 && (predicted <= 0.0 || decrease >= ARMIJO * predicted) {
+                    let change = self
+                        .nominal
+                        .actions
+                        .iter()
+                        .zip(&self.candidate.actions)
+                        .map(|(old, new)| (old - new).amax())
+                        .fold(0.0, f64::max);
+                    std::mem::swap(&mut self.nominal, &mut self.candidate);
+                    return Some(change);
+                }
+            }
+            alpha *= 0.5;
+        }
+        None
+    }
+
+    /// `a_t = clamp(ā_t + α k_t + K_t (b̂_t − b̄_t))` through `F`; false if not finite.
+    fn rollout_candidate(&mut self, alpha: f64) -> bool {
+        let plant = self.plant.as_ref();
+        let c = &mut self.candidate;
+        c.beliefs[0].copy_from(&self.nominal.beliefs[0]);
+        let mut cost = 0.0;
+        for t in 0..c.actions.len() {
+            self.deviation.copy_from(&c.beliefs[t]);
+            self.deviation -= &self.nominal.beliefs[t];
+            let a = &mut c.actions[t];
+            a.copy_from(&self.nominal.actions[t]);
+            a.axpy(alpha, &self.feedforward[t], 1.0);
+            a.gemv(1.0, &self.feedback[t], &self.deviation, 1.0);
+            self.bounds.clamp(a);
+            let (done, rest) = c.beliefs.split_at_mut(t + 1);
+            if self
+                .dynamics
+                .step(plant, &done[t], a.as_slice(), &mut rest[0])
+                .is_err()
+            {
+                return false;
+            }
+            cost += self.objective.stage(&done[t], a.as_slice());
+        }
+        cost += self.objective.terminal(&c.beliefs[c.actions.len()]);
+        c.cost = cost;
+        cost.is_finite()
+    }
+
+    fn predicted_horizon(&self) -> PredictedHorizon {
+        let n = self.dynamics.n();
+        let nx = self.dynamics.nx();
+        let layout = self.dynamics.layout();
+        let theta_trace = |b: &DVector<f64>| -> f64 {
+            layout
+                .pairs()
+                .iter()
+                .zip(&b.as_slice()[n..])
+                .filter(|((i, j), _)| i == j && *i >= nx)
+                .map(|(_, v)| *v)
+                .sum()
+        };
+        PredictedHorizon {
+            means: self
+                .nominal
+                .beliefs
+                .iter()
+                .map(|b| b.rows(0, n).into_owned())
+                .collect(),
+            theta_traces: self.nominal.beliefs.iter().map(theta_trace).collect(),
+        }
+    }
+}
+
+/// Raises the Levenberg term; false once it passes its cap.
+fn raise(mu: &mut f64, factor: &mut f64) -> bool {
+    *factor = (*factor * MU_FACTOR).max(MU_FACTOR);
+    *mu = (*mu * *factor).max(MU_MIN);
+    *mu <= MU_MAX
+}
+
+/// Lowers the Levenberg term after a successful step; below `MU_MIN` it switches off.
+fn lower(mu: &mut f64, factor: &mut f64) {
+    *factor = (*factor / MU_FACTOR).min(1.0 / MU_FACTOR);
+    *mu *= *factor;
+    if *mu < MU_MIN {
+        *mu = 0.0;
+    }
+}
+
+impl Planner for Bilqr {
+    fn plan(
+        &mut self,
+        belief: &Belief,
+        _step: usize,
+        _rng: &mut dyn RngCore,
+    ) -> Result<Plan, PlanError> {
+        let b0 = self.belief_vector(belief);
+        let (termination, iterations) = self.optimise(&b0)?;
+        self.has_warm_start = true;
+        let action = self.nominal.actions[0].clone();
+        if action.iter().any(|v| !v.is_finite()) {
+            return Err(PlanError::NonFinite(format!("{action:?}")));
+        }
+        Ok(Plan {
+            action,
+            report: PlanReport {
+                termination,
+                iterations,
+                predicted: Some(self.predicted_horizon()),
+            },
+        })
+    }
+}

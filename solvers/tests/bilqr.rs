@@ -1,0 +1,204 @@
+//! BiLQR's optimiser: exact on a linear-quadratic problem, monotone on every plant, inside the
+//! bounds.
+
+use std::f64::consts::PI;
+use std::sync::Arc;
+
+use domains::{
+    Bounds, Dims, Domain, Gaussian, LinearPlant, Observability, Plant, PlantSpec, build_plant,
+};
+use nalgebra::{DMatrix, DVector};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use solvers::{Belief, Bilqr, BilqrSettings, Cost, Planner, UncertaintyMeasure};
+
+/// A 3-state, 2-input linear plant whose single parameter is known exactly (zero variance), so
+/// the covariance does not depend on the inputs and BiLQR reduces to LQR on the mean.
+fn known_linear_plant() -> LinearPlant {
+    let dims = Dims {
+        nx: 3,
+        ntheta: 1,
+        na: 2,
+        ny: 3,
+    };
+    let mut prior_cov = DMatrix::identity(4, 4) * 0.1;
+    prior_cov[(3, 3)] = 0.0;
+    let spec = PlantSpec {
+        name: "linear-known".into(),
+        dims,
+        prior: Gaussian {
+            mean: DVector::from_vec(vec![1.0, -2.0, 0.5, 0.0]),
+            cov: prior_cov,
+        },
+        process_noise: DMatrix::identity(3, 3) * 0.01,
+        parameter_noise: DMatrix::zeros(1, 1),
+        observation_noise: DMatrix::identity(3, 3) * 0.1,
+        bounds: Bounds::symmetric(1e3, 2),
+        episode_length: 30,
+        goal: DVector::zeros(3),
+    };
+    #[rustfmt::skip]
+    let fx = DMatrix::from_row_slice(3, 3, &[
+        1.0, 0.1, 0.0,
+        0.0, 1.0, 0.1,
+        0.2, -0.1, 0.9,
+    ]);
+    let fa = DMatrix::from_row_slice(3, 2, &[0.0, 0.1, 0.1, 0.0, 0.05, 0.2]);
+    LinearPlant::new(
+        spec,
+        fx,
+        DMatrix::from_element(3, 1, 0.3),
+        fa,
+        DMatrix::identity(3, 3),
+    )
+}
+
+fn lqr_cost() -> Cost {
+    Cost {
+        goal: DVector::zeros(3),
+        state_weight: DVector::from_vec(vec![1.0, 2.0, 0.5]),
+        input_weight: DVector::from_vec(vec![0.3, 0.7]),
+        terminal_weight: DVector::from_vec(vec![5.0, 1.0, 2.0]),
+        measure: UncertaintyMeasure::Quadratic,
+        lambda_theta: 1.0,
+        lambda_rest: 1e-2,
+    }
+}
+
+/// Finite-horizon LQR actions by the Riccati recursion on `Σ xᵀQx + aᵀRa + x_Nᵀ Q_N x_N`.
+fn riccati_plan(
+    plant: &LinearPlant,
+    cost: &Cost,
+    horizon: usize,
+    x0: &DVector<f64>,
+) -> Vec<DVector<f64>> {
+    let d = plant.spec().dims;
+    let (mut a, mut ft, mut b) = (
+        DMatrix::zeros(3, 3),
+        DMatrix::zeros(3, 1),
+        DMatrix::zeros(3, 2),
+    );
+    plant.dynamics_jacobians(&[0.0; 3], &[0.0], &[0.0; 2], &mut a, &mut ft, &mut b);
+    let q = DMatrix::from_diagonal(&cost.state_weight);
+    let r = DMatrix::from_diagonal(&cost.input_weight);
+    let mut p = DMatrix::from_diagonal(&cost.terminal_weight);
+    let mut gains = vec![DMatrix::zeros(d.na, d.nx); horizon];
+    for t in (0..horizon).rev() {
+        let k = (&r + b.transpose() * &p * &b).try_inverse().unwrap() * b.transpose() * &p * &a;
+        p = &q + a.transpose() * &p * (&a - &b * &k);
+        gains[t] = k;
+    }
+    let mut x = x0.clone();
+    gains
+        .iter()
+        .map(|k| {
+            let u = -k * &x;
+            x = &a * &x + &b * &u;
+            u
+        })
+        .collect()
+}
+
+#[test]
+fn one_iteration_reaches_lqr_on_linear_quadratic_problem() {
+    let plant = known_linear_plant();
+    let cost = lqr_cost();
+    let x0 = plant.spec().prior.mean.rows(0, 3).into_owned();
+    let expected = riccati_plan(&plant, &cost, 10, &x0);
+    let prior = Belief::from_prior(&plant.spec().prior, 3);
+    let settings = BilqrSettings {
+        max_iterations: 1,
+        ..BilqrSettings::default()
+    };
+    let mut bilqr = Bilqr::new(Arc::new(plant), cost, settings);
+    let b0 = bilqr.belief_vector(&prior);
+    let (_, iterations) = bilqr.optimise(&b0).unwrap();
+    assert_eq!(iterations, 1);
+    for (t, (got, want)) in bilqr.planned_actions().iter().zip(&expected).enumerate() {
+        let err = (got - want).amax();
+        assert!(err < 1e-9, "step {t}: BiLQR {got} vs LQR {want}");
+    }
+}
+
+fn paper_costs(plant: &dyn Plant, measure: UncertaintyMeasure) -> Vec<Cost> {
+    let spec = plant.spec();
+    let (nx, na) = (spec.dims.nx, spec.dims.na);
+    let is_cartpole = spec.name.starts_with("cartpole");
+    let sysid = Cost {
+        goal: spec.goal.clone(),
+        state_weight: DVector::zeros(nx),
+        input_weight: DVector::from_element(na, if is_cartpole { 1e-4 } else { 1e-5 }),
+        terminal_weight: DVector::zeros(nx),
+        measure,
+        lambda_theta: 1.0,
+        lambda_rest: if is_cartpole { 1e-4 } else { 1e-5 },
+    };
+    let miac = if is_cartpole {
+        Cost {
+            state_weight: DVector::from_vec(vec![1e-10, 0.1, 1e-10, 0.1]),
+            input_weight: DVector::from_element(1, 0.05),
+            terminal_weight: DVector::from_vec(vec![1e-4, 0.1, 1e-4, 0.1]),
+            ..sysid.clone()
+        }
+    } else {
+        Cost {
+            state_weight: DVector::from_vec(vec![10.0, 50.0, 100.0, 10.0]),
+            input_weight: DVector::from_vec(vec![1.0, 10.0]),
+            terminal_weight: DVector::from_vec(vec![10.0, 50.0, 100.0, 10.0]),
+            lambda_theta: 10.0,
+            lambda_rest: 0.1,
+            ..sysid.clone()
+        }
+    };
+    vec![sysid, miac]
+}
+
+fn all_plants() -> Vec<Arc<dyn Plant>> {
+    [Domain::Cartpole, Domain::CartpoleUpright, Domain::Aircraft]
+        .into_iter()
+        .flat_map(|d| {
+            [Observability::Full, Observability::Partial]
+                .into_iter()
+                .filter_map(move |o| build_plant(d, o).ok().map(Arc::from))
+        })
+        .collect()
+}
+
+#[test]
+fn accepted_iterations_never_raise_the_cost_and_actions_stay_in_bounds() {
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    for plant in all_plants() {
+        for measure in [
+            UncertaintyMeasure::Quadratic,
+            UncertaintyMeasure::Trace,
+            UncertaintyMeasure::Logdet,
+        ] {
+            for cost in paper_costs(plant.as_ref(), measure) {
+                let spec = plant.spec().clone();
+                let mut bilqr = Bilqr::new(plant.clone(), cost, BilqrSettings::default());
+                let mut belief = Belief::from_prior(&spec.prior, spec.dims.nx);
+                for step in 0..3 {
+                    let plan = bilqr.plan(&belief, step, &mut rng).unwrap();
+                    let history = bilqr.cost_history();
+                    for pair in history.windows(2) {
+                        assert!(
+                            pair[1] < pair[0],
+                            "{}: cost rose {} → {}",
+                            spec.name,
+                            pair[0],
+                            pair[1]
+                        );
+                    }
+                    assert!(
+                        spec.bounds.contains(&plan.action),
+                        "{}: {} out of bounds",
+                        spec.name,
+                        plan.action
+                    );
+                    // Move the belief a little so the warm start is exercised.
+                    belief.mean[1] += 0.05 * PI;
+                }
+            }
+        }
+    }
+}
