@@ -1,0 +1,63 @@
+//! One warm-started BiLQR plan per plant (SysID cost, quadratic measure): each sample plans from
+//! the next belief of an EKF episode, warm-started from the previous sample's plan.
+
+use std::hint::black_box;
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use domains::{Domain, Observability};
+use miac_benches::{belief_sequence, plant, sysid_cost};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use solvers::{Bilqr, BilqrSettings, Planner, UncertaintyMeasure};
+
+fn warm_plans(c: &mut Criterion) {
+    let cases = [
+        (
+            Domain::Cartpole,
+            Observability::Full,
+            "cartpole-full n=5 nb=20",
+        ),
+        (
+            Domain::Cartpole,
+            Observability::Partial,
+            "cartpole-partial n=5 nb=20",
+        ),
+        (
+            Domain::Aircraft,
+            Observability::Full,
+            "aircraft-full n=12 nb=90",
+        ),
+        (
+            Domain::Aircraft,
+            Observability::Partial,
+            "aircraft-partial n=12 nb=90",
+        ),
+    ];
+    let mut group = c.benchmark_group("bilqr_plan_warm");
+    for (domain, observability, name) in cases {
+        let plant = plant(domain, observability);
+        let beliefs = belief_sequence(&plant, 30);
+        let cost = sysid_cost(plant.as_ref(), UncertaintyMeasure::Quadratic);
+        let mut bilqr = Bilqr::new(plant.clone(), cost, BilqrSettings::default());
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let (mut plans, mut iterations) = (0usize, 0usize);
+        let mut step = 0;
+        group.bench_function(name, |b| {
+            b.iter(|| {
+                let belief = &beliefs[step % beliefs.len()];
+                let plan = bilqr.plan(black_box(belief), step, &mut rng).expect("plan");
+                plans += 1;
+                iterations += plan.report.iterations;
+                step += 1;
+            })
+        });
+        println!(
+            "{name}: {:.2} iterations per plan over {plans} plans",
+            iterations as f64 / plans as f64
+        );
+    }
+    group.finish();
+}
+
+criterion_group!(benches, warm_plans);
+criterion_main!(benches);
