@@ -41,6 +41,7 @@ fn warm_plans(c: &mut Criterion) {
         let mut bilqr = Bilqr::new(plant.clone(), cost, BilqrSettings::default());
         let mut rng = ChaCha8Rng::seed_from_u64(0);
         let (mut plans, mut iterations) = (0usize, 0usize);
+        let mut terminations = std::collections::BTreeMap::new();
         let mut step = 0;
         group.bench_function(name, |b| {
             b.iter(|| {
@@ -48,11 +49,14 @@ fn warm_plans(c: &mut Criterion) {
                 let plan = bilqr.plan(black_box(belief), step, &mut rng).expect("plan");
                 plans += 1;
                 iterations += plan.report.iterations;
+                *terminations
+                    .entry(plan.report.termination)
+                    .or_insert(0usize) += 1;
                 step += 1;
             })
         });
         println!(
-            "{name}: {:.2} iterations per plan over {plans} plans",
+            "{name}: {:.2} iterations per plan over {plans} plans, terminations {terminations:?}",
             iterations as f64 / plans as f64
         );
     }

@@ -63,10 +63,13 @@ pub struct BeliefDynamics {
     observation_hessians: Vec<DMatrix<f64>>,
     /// `G = L A`: the covariance block of `Ã` is `vech(G dΣ Gᵀ)`.
     g: DMatrix<f64>,
+    /// `Σ Gᵀ`: the mean's and inputs' share is `L dA (Σ Gᵀ)` plus its transpose.
+    cov_gt: DMatrix<f64>,
+    g_t: DMatrix<f64>,
+    /// The state rows of `dA`; the parameter rows of `A` are constant.
     d_a: DMatrix<f64>,
     d_c: DMatrix<f64>,
     d_mean: DVector<f64>,
-    d_pred: DMatrix<f64>,
     d_post: DMatrix<f64>,
     tmp: DMatrix<f64>,
     tmp2: DMatrix<f64>,
@@ -87,10 +90,11 @@ impl BeliefDynamics {
             dynamics_hessians: vec![DMatrix::zeros(d.nz(), d.nz()); d.nx],
             observation_hessians: vec![DMatrix::zeros(d.nx, d.nx); d.ny],
             g: nn(),
-            d_a: nn(),
+            cov_gt: nn(),
+            g_t: nn(),
+            d_a: DMatrix::zeros(d.nx, n),
             d_c: DMatrix::zeros(d.ny, n),
             d_mean: DVector::zeros(n),
-            d_pred: nn(),
             d_post: nn(),
             tmp: nn(),
             tmp2: nn(),
@@ -158,6 +162,8 @@ impl BeliefDynamics {
             .view_mut((0, 0), (n, self.na))
             .copy_from(&self.ekf.b);
         self.fill_covariance_block(a_tilde);
+        self.g_t.tr_copy_from(&self.g);
+        self.cov_gt.gemm(1.0, &self.cov, &self.g_t, 0.0);
         for r in 0..n {
             self.covariance_derivative(r);
             self.layout
@@ -193,22 +199,23 @@ impl BeliefDynamics {
     fn covariance_derivative(&mut self, k: usize) {
         let (n, nx) = (self.n, self.nx);
         // dA: only the state rows of the joint A depend on z.
-        self.d_a.fill(0.0);
+        let mut moves_a = false;
         for (i, h) in self.dynamics_hessians.iter().enumerate() {
             for j in 0..n {
                 self.d_a[(i, j)] = h[(j, k)];
+                moves_a |= h[(j, k)] != 0.0;
             }
         }
-        // dΣp = dA Σ Aᵀ + (dA Σ Aᵀ)ᵀ
-        self.tmp.gemm(1.0, &self.d_a, &self.cov, 0.0);
-        self.tmp2.gemm(1.0, &self.tmp, &self.ekf.a_t, 0.0);
-        self.d_pred.tr_copy_from(&self.tmp2);
-        self.d_pred += &self.tmp2;
-        // L dΣp Lᵀ
-        self.tmp
-            .gemm(1.0, &self.ekf.gain_complement, &self.d_pred, 0.0);
-        self.d_post
-            .gemm(1.0, &self.tmp, &self.ekf.gain_complement_t, 0.0);
+        if moves_a {
+            // L (dA Σ Aᵀ + A Σ dAᵀ) Lᵀ = X + Xᵀ with X = L dA (Σ Gᵀ).
+            let l_state = self.ekf.gain_complement.columns(0, nx);
+            self.tmp.gemm(1.0, &l_state, &self.d_a, 0.0);
+            self.tmp2.gemm(1.0, &self.tmp, &self.cov_gt, 0.0);
+            self.d_post.tr_copy_from(&self.tmp2);
+            self.d_post += &self.tmp2;
+        } else {
+            self.d_post.fill(0.0);
+        }
 
         // dC from the move of the predicted mean, dμ' = A e_k or B e_j.
         let column = if k < n {

@@ -63,6 +63,11 @@ pub struct Bilqr {
     cost_history: Vec<f64>,
     a_tilde: Vec<DMatrix<f64>>,
     b_tilde: Vec<DMatrix<f64>>,
+    // Transposed copies, so the backward pass runs on nalgebra's blocked `gemm` (its `gemm_tr`
+    // is a loop of dot products, several times slower at belief sizes).
+    a_tilde_t: Vec<DMatrix<f64>>,
+    b_tilde_t: Vec<DMatrix<f64>>,
+    feedback_t: DMatrix<f64>,
     feedforward: Vec<DVector<f64>>,
     feedback: Vec<DMatrix<f64>>,
     derivatives: Derivatives,
@@ -100,6 +105,9 @@ impl Bilqr {
             cost_history: Vec::with_capacity(settings.max_iterations + 1),
             a_tilde: vec![DMatrix::zeros(nb, nb); horizon],
             b_tilde: vec![DMatrix::zeros(nb, na); horizon],
+            a_tilde_t: vec![DMatrix::zeros(nb, nb); horizon],
+            b_tilde_t: vec![DMatrix::zeros(na, nb); horizon],
+            feedback_t: DMatrix::zeros(nb, na),
             feedforward: vec![DVector::zeros(na); horizon],
             feedback: vec![DMatrix::zeros(na, nb); horizon],
             derivatives: Derivatives::new(nb, na),
@@ -263,6 +271,8 @@ impl Bilqr {
                 &mut self.b_tilde[step],
             );
             debug_assert!(linearised.is_ok());
+            self.a_tilde_t[step].tr_copy_from(&self.a_tilde[step]);
+            self.b_tilde_t[step].tr_copy_from(&self.b_tilde[step]);
         }
     }
 
@@ -278,6 +288,7 @@ impl Bilqr {
         let (mut linear, mut quadratic) = (0.0, 0.0);
         for t in (0..horizon).rev() {
             let (a_t, b_t) = (&self.a_tilde[t], &self.b_tilde[t]);
+            let (a_tt, b_tt) = (&self.a_tilde_t[t], &self.b_tilde_t[t]);
             let action = &self.nominal.actions[t];
             self.objective.stage_derivatives(
                 &self.nominal.beliefs[t],
@@ -286,17 +297,17 @@ impl Bilqr {
             );
             // Q-function of the belief-space Gauss–Newton model.
             self.q_b.copy_from(&self.derivatives.l_b);
-            self.q_b.gemv_tr(1.0, a_t, &self.v_b, 1.0);
+            self.q_b.gemv(1.0, a_tt, &self.v_b, 1.0);
             self.q_a.copy_from(&self.derivatives.l_a);
-            self.q_a.gemv_tr(1.0, b_t, &self.v_b, 1.0);
+            self.q_a.gemv(1.0, b_tt, &self.v_b, 1.0);
             self.va.gemm(1.0, &self.v_bb, a_t, 0.0);
             self.vb.gemm(1.0, &self.v_bb, b_t, 0.0);
-            self.q_bb.gemm_tr(1.0, a_t, &self.va, 0.0);
+            self.q_bb.gemm(1.0, a_tt, &self.va, 0.0);
             for i in 0..self.q_bb.nrows() {
                 self.q_bb[(i, i)] += self.derivatives.l_bb[i];
             }
-            self.q_ab.gemm_tr(1.0, b_t, &self.va, 0.0);
-            self.q_aa.gemm_tr(1.0, b_t, &self.vb, 0.0);
+            self.q_ab.gemm(1.0, b_tt, &self.va, 0.0);
+            self.q_aa.gemm(1.0, b_tt, &self.vb, 0.0);
             for i in 0..self.q_aa.nrows() {
                 self.q_aa[(i, i)] += self.derivatives.l_aa[i];
             }
@@ -329,9 +340,10 @@ impl Bilqr {
             self.v_b.gemv_tr(1.0, big_k, &self.q_a, 1.0);
             self.v_b.gemv_tr(1.0, &self.q_ab, k, 1.0);
             self.kq.gemm(1.0, &self.q_aa, big_k, 0.0);
+            self.feedback_t.tr_copy_from(big_k);
             self.v_bb.copy_from(&self.q_bb);
-            self.v_bb.gemm_tr(1.0, big_k, &self.kq, 1.0);
-            self.cross.gemm_tr(1.0, big_k, &self.q_ab, 0.0);
+            self.v_bb.gemm(1.0, &self.feedback_t, &self.kq, 1.0);
+            self.cross.gemm(1.0, &self.feedback_t, &self.q_ab, 0.0);
             self.v_bb += &self.cross;
             self.cross.transpose_mut();
             self.v_bb += &self.cross;
