@@ -182,15 +182,16 @@ impl BeliefDynamics {
         let n = self.n;
         self.g
             .gemm(1.0, &self.ekf.gain_complement, &self.ekf.a, 0.0);
-        let g = &self.g;
-        for (q, (k, l)) in self.layout.pairs().iter().enumerate() {
-            let mut column = a_tilde.column_mut(n + q);
-            for (p, (i, j)) in self.layout.pairs().iter().enumerate() {
-                column[n + p] = if k == l {
-                    g[(*i, *k)] * g[(*j, *k)]
-                } else {
-                    g[(*i, *k)] * g[(*j, *l)] + g[(*i, *l)] * g[(*j, *k)]
-                };
+        let (g, pairs) = (&self.g, self.layout.pairs());
+        let nb = a_tilde.nrows();
+        let data = a_tilde.as_mut_slice();
+        for (q, (k, l)) in pairs.iter().enumerate() {
+            let (gk, gl) = (g.column(*k), g.column(*l));
+            let (gk, gl) = (gk.as_slice(), gl.as_slice());
+            let twin = if k == l { 0.5 } else { 1.0 };
+            let column = &mut data[(n + q) * nb + n..(n + q + 1) * nb];
+            for (out, (i, j)) in column.iter_mut().zip(pairs) {
+                *out = twin * (gk[*i] * gl[*j] + gl[*i] * gk[*j]);
             }
         }
     }

@@ -67,7 +67,6 @@ pub struct Bilqr {
     // is a loop of dot products, several times slower at belief sizes).
     a_tilde_t: Vec<DMatrix<f64>>,
     b_tilde_t: Vec<DMatrix<f64>>,
-    feedback_t: DMatrix<f64>,
     feedforward: Vec<DVector<f64>>,
     feedback: Vec<DMatrix<f64>>,
     derivatives: Derivatives,
@@ -83,7 +82,6 @@ pub struct Bilqr {
     va: DMatrix<f64>,
     vb: DMatrix<f64>,
     kq: DMatrix<f64>,
-    cross: DMatrix<f64>,
     lower: DVector<f64>,
     upper: DVector<f64>,
     deviation: DVector<f64>,
@@ -107,7 +105,6 @@ impl Bilqr {
             b_tilde: vec![DMatrix::zeros(nb, na); horizon],
             a_tilde_t: vec![DMatrix::zeros(nb, nb); horizon],
             b_tilde_t: vec![DMatrix::zeros(na, nb); horizon],
-            feedback_t: DMatrix::zeros(nb, na),
             feedforward: vec![DVector::zeros(na); horizon],
             feedback: vec![DMatrix::zeros(na, nb); horizon],
             derivatives: Derivatives::new(nb, na),
@@ -123,7 +120,6 @@ impl Bilqr {
             va: DMatrix::zeros(nb, nb),
             vb: DMatrix::zeros(nb, na),
             kq: DMatrix::zeros(na, nb),
-            cross: DMatrix::zeros(nb, nb),
             lower: DVector::zeros(na),
             upper: DVector::zeros(na),
             deviation: DVector::zeros(nb),
@@ -339,15 +335,11 @@ impl Bilqr {
             self.v_b.gemv_tr(1.0, big_k, &self.q_aa_k, 1.0);
             self.v_b.gemv_tr(1.0, big_k, &self.q_a, 1.0);
             self.v_b.gemv_tr(1.0, &self.q_ab, k, 1.0);
-            self.kq.gemm(1.0, &self.q_aa, big_k, 0.0);
-            self.feedback_t.tr_copy_from(big_k);
-            self.v_bb.copy_from(&self.q_bb);
-            self.v_bb.gemm(1.0, &self.feedback_t, &self.kq, 1.0);
-            self.cross.gemm(1.0, &self.feedback_t, &self.q_ab, 0.0);
-            self.v_bb += &self.cross;
-            self.cross.transpose_mut();
-            self.v_bb += &self.cross;
-            crate::ekf::symmetrise(&mut self.v_bb);
+            // V_bb = Q_bb + Kᵀ(Q_aa K + Q_ab) + Q_abᵀ K: rank-na terms, upper triangle mirrored
+            // so V_bb is exactly symmetric.
+            self.kq.copy_from(&self.q_ab);
+            self.kq.gemm(1.0, &self.q_aa, big_k, 1.0);
+            symmetric_low_rank_update(&self.q_bb, big_k, &self.kq, &self.q_ab, &mut self.v_bb);
         }
         Some((linear, quadratic))
     }
@@ -427,6 +419,30 @@ impl Bilqr {
                 .map(|b| b.rows(0, n).into_owned())
                 .collect(),
             theta_traces: self.nominal.beliefs.iter().map(theta_trace).collect(),
+        }
+    }
+}
+
+/// `out = base + Xᵀ Y + Zᵀ X` for thin `X`, `Y`, `Z` (na×nb), computed on the upper triangle
+/// and mirrored.
+fn symmetric_low_rank_update(
+    base: &DMatrix<f64>,
+    x: &DMatrix<f64>,
+    y: &DMatrix<f64>,
+    z: &DMatrix<f64>,
+    out: &mut DMatrix<f64>,
+) {
+    let (rank, nb) = x.shape();
+    let (xs, ys, zs) = (x.as_slice(), y.as_slice(), z.as_slice());
+    let (base, out) = (base.as_slice(), out.as_mut_slice());
+    let dot = |a: &[f64], b: &[f64]| -> f64 { a.iter().zip(b).map(|(p, q)| p * q).sum() };
+    for j in 0..nb {
+        let (xj, yj) = (&xs[j * rank..(j + 1) * rank], &ys[j * rank..(j + 1) * rank]);
+        for i in 0..=j {
+            let (xi, zi) = (&xs[i * rank..(i + 1) * rank], &zs[i * rank..(i + 1) * rank]);
+            let v = base[j * nb + i] + dot(xi, yj) + dot(zi, xj);
+            out[j * nb + i] = v;
+            out[i * nb + j] = v;
         }
     }
 }
