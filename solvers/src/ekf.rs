@@ -10,6 +10,7 @@ use nalgebra::{Cholesky, DMatrix, DVector, Dyn};
 use thiserror::Error;
 
 use crate::belief::Belief;
+use crate::dense::{add_product, set_product, view};
 
 /// What can go wrong in one filter step; the harness records it as the seed's typed failure.
 #[derive(Debug, Error, Clone, PartialEq)]
@@ -61,11 +62,7 @@ pub struct CovarianceStep {
     /// Posterior covariance.
     pub cov: DMatrix<f64>,
     innovation_chol: Option<Cholesky<f64, Dyn>>,
-    // Transposed copies: nalgebra's gemm has no `A Bᵀ` form.
-    pub(crate) a_t: DMatrix<f64>,
-    c_t: DMatrix<f64>,
     gain_t: DMatrix<f64>,
-    pub(crate) gain_complement_t: DMatrix<f64>,
     nn: DMatrix<f64>,
     n_ny: DMatrix<f64>,
 }
@@ -95,10 +92,7 @@ impl CovarianceStep {
             gain_complement: DMatrix::zeros(n, n),
             cov: DMatrix::zeros(n, n),
             innovation_chol: Some(Cholesky::pack_dirty(DMatrix::zeros(d.ny, d.ny))),
-            a_t: DMatrix::zeros(n, n),
-            c_t: DMatrix::zeros(n, d.ny),
             gain_t: DMatrix::zeros(d.ny, n),
-            gain_complement_t: DMatrix::zeros(n, n),
             nn: DMatrix::zeros(n, n),
             n_ny: DMatrix::zeros(n, d.ny),
         }
@@ -134,10 +128,14 @@ impl CovarianceStep {
 
     /// `Σp = A Σ Aᵀ + W`, after `predict_mean`.
     pub fn predict_cov(&mut self, cov: &DMatrix<f64>) {
-        self.a_t.tr_copy_from(&self.a);
-        self.nn.gemm(1.0, &self.a, cov, 0.0);
+        set_product(&mut self.nn, 1.0, view(&self.a), view(cov));
         self.predicted_cov.copy_from(&self.w);
-        self.predicted_cov.gemm(1.0, &self.nn, &self.a_t, 1.0);
+        add_product(
+            &mut self.predicted_cov,
+            1.0,
+            view(&self.nn),
+            view(&self.a).transpose(),
+        );
     }
 
     /// Gain and Joseph-form posterior covariance with `C` at the predicted mean.
@@ -148,15 +146,19 @@ impl CovarianceStep {
             .view_mut((0, 0), (self.gx.nrows(), nx))
             .copy_from(&self.gx);
         // S = C Σp Cᵀ + V, and Kᵀ = S⁻¹ C Σp solved in place.
-        self.c_t.tr_copy_from(&self.c);
-        self.n_ny.gemm(1.0, &self.predicted_cov, &self.c_t, 0.0);
+        set_product(
+            &mut self.n_ny,
+            1.0,
+            view(&self.predicted_cov),
+            view(&self.c).transpose(),
+        );
         let mut s = self
             .innovation_chol
             .take()
             .expect("restored after every use")
             .unpack_dirty();
         s.copy_from(&self.v);
-        s.gemm(1.0, &self.c, &self.n_ny, 1.0);
+        add_product(&mut s, 1.0, view(&self.c), view(&self.n_ny));
         let Some(chol) = Cholesky::new(s) else {
             // The buffer went with the failed factorisation; failures may allocate.
             let ny = self.v.nrows();
@@ -169,13 +171,17 @@ impl CovarianceStep {
         self.gain.tr_copy_from(&self.gain_t);
         // Σ' = (I − K C) Σp (I − K C)ᵀ + K V Kᵀ
         self.gain_complement.fill_with_identity();
-        self.gain_complement.gemm(-1.0, &self.gain, &self.c, 1.0);
-        self.gain_complement_t.tr_copy_from(&self.gain_complement);
-        self.nn
-            .gemm(1.0, &self.gain_complement, &self.predicted_cov, 0.0);
-        self.cov.gemm(1.0, &self.nn, &self.gain_complement_t, 0.0);
-        self.n_ny.gemm(1.0, &self.gain, &self.v, 0.0);
-        self.cov.gemm(1.0, &self.n_ny, &self.gain_t, 1.0);
+        add_product(
+            &mut self.gain_complement,
+            -1.0,
+            view(&self.gain),
+            view(&self.c),
+        );
+        let l = view(&self.gain_complement);
+        set_product(&mut self.nn, 1.0, l, view(&self.predicted_cov));
+        set_product(&mut self.cov, 1.0, view(&self.nn), l.transpose());
+        set_product(&mut self.n_ny, 1.0, view(&self.gain), view(&self.v));
+        add_product(&mut self.cov, 1.0, view(&self.n_ny), view(&self.gain_t));
         symmetrise(&mut self.cov);
         if self.cov.iter().all(|v| v.is_finite()) {
             Ok(())

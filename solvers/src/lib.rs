@@ -6,6 +6,7 @@ mod belief;
 mod bilqr;
 mod box_qp;
 mod cost;
+mod dense;
 mod ekf;
 mod planner;
 mod random;

@@ -11,6 +11,7 @@
 use domains::Plant;
 use nalgebra::{DMatrix, DVector};
 
+use crate::dense::{set_product, view};
 use crate::ekf::{CovarianceStep, EstimatorError};
 
 /// Index bookkeeping between `Σ` and `vech(Σ)`.
@@ -65,8 +66,7 @@ pub struct BeliefDynamics {
     g: DMatrix<f64>,
     /// `Σ Gᵀ`: the mean's and inputs' share is `L dA (Σ Gᵀ)` plus its transpose.
     cov_gt: DMatrix<f64>,
-    g_t: DMatrix<f64>,
-    /// The state rows of `dA`; the parameter rows of `A` are constant.
+    /// `dA`; its parameter rows stay zero, the parameter rows of `A` are constant.
     d_a: DMatrix<f64>,
     d_c: DMatrix<f64>,
     d_mean: DVector<f64>,
@@ -91,8 +91,7 @@ impl BeliefDynamics {
             observation_hessians: vec![DMatrix::zeros(d.nx, d.nx); d.ny],
             g: nn(),
             cov_gt: nn(),
-            g_t: nn(),
-            d_a: DMatrix::zeros(d.nx, n),
+            d_a: nn(),
             d_c: DMatrix::zeros(d.ny, n),
             d_mean: DVector::zeros(n),
             d_post: nn(),
@@ -162,8 +161,12 @@ impl BeliefDynamics {
             .view_mut((0, 0), (n, self.na))
             .copy_from(&self.ekf.b);
         self.fill_covariance_block(a_tilde);
-        self.g_t.tr_copy_from(&self.g);
-        self.cov_gt.gemm(1.0, &self.cov, &self.g_t, 0.0);
+        set_product(
+            &mut self.cov_gt,
+            1.0,
+            view(&self.cov),
+            view(&self.g).transpose(),
+        );
         for r in 0..n {
             self.covariance_derivative(r);
             self.layout
@@ -180,8 +183,12 @@ impl BeliefDynamics {
     /// `∂vech(Σ')/∂vech(Σ)`: entry `(p, q)` of `vech(G (E_kl + E_lk) Gᵀ)`.
     fn fill_covariance_block(&mut self, a_tilde: &mut DMatrix<f64>) {
         let n = self.n;
-        self.g
-            .gemm(1.0, &self.ekf.gain_complement, &self.ekf.a, 0.0);
+        set_product(
+            &mut self.g,
+            1.0,
+            view(&self.ekf.gain_complement),
+            view(&self.ekf.a),
+        );
         let (g, pairs) = (&self.g, self.layout.pairs());
         let nb = a_tilde.nrows();
         let data = a_tilde.as_mut_slice();
@@ -209,9 +216,13 @@ impl BeliefDynamics {
         }
         if moves_a {
             // L (dA Σ Aᵀ + A Σ dAᵀ) Lᵀ = X + Xᵀ with X = L dA (Σ Gᵀ).
-            let l_state = self.ekf.gain_complement.columns(0, nx);
-            self.tmp.gemm(1.0, &l_state, &self.d_a, 0.0);
-            self.tmp2.gemm(1.0, &self.tmp, &self.cov_gt, 0.0);
+            set_product(
+                &mut self.tmp,
+                1.0,
+                view(&self.ekf.gain_complement),
+                view(&self.d_a),
+            );
+            set_product(&mut self.tmp2, 1.0, view(&self.tmp), view(&self.cov_gt));
             self.d_post.tr_copy_from(&self.tmp2);
             self.d_post += &self.tmp2;
         } else {
@@ -236,10 +247,15 @@ impl BeliefDynamics {
         }
         if moves_c {
             // − K dC Σp Lᵀ − its transpose
-            self.tmp.gemm(1.0, &self.ekf.gain, &self.d_c, 0.0);
-            self.tmp2.gemm(1.0, &self.tmp, &self.ekf.predicted_cov, 0.0);
-            self.tmp
-                .gemm(1.0, &self.tmp2, &self.ekf.gain_complement_t, 0.0);
+            set_product(&mut self.tmp, 1.0, view(&self.ekf.gain), view(&self.d_c));
+            set_product(
+                &mut self.tmp2,
+                1.0,
+                view(&self.tmp),
+                view(&self.ekf.predicted_cov),
+            );
+            let l_t = view(&self.ekf.gain_complement).transpose();
+            set_product(&mut self.tmp, 1.0, view(&self.tmp2), l_t);
             self.d_post -= &self.tmp;
             self.tmp2.tr_copy_from(&self.tmp);
             self.d_post -= &self.tmp2;

@@ -16,6 +16,7 @@ use rand::RngCore;
 pub use belief_dynamics::{BeliefDynamics, VechLayout};
 
 use crate::box_qp::BoxQp;
+use crate::dense::{add_product, set_product, view};
 use crate::{
     Belief, BilqrSettings, Cost, Plan, PlanError, PlanReport, Planner, PredictedHorizon,
     Termination,
@@ -63,10 +64,6 @@ pub struct Bilqr {
     cost_history: Vec<f64>,
     a_tilde: Vec<DMatrix<f64>>,
     b_tilde: Vec<DMatrix<f64>>,
-    // Transposed copies, so the backward pass runs on nalgebra's blocked `gemm` (its `gemm_tr`
-    // is a loop of dot products, several times slower at belief sizes).
-    a_tilde_t: Vec<DMatrix<f64>>,
-    b_tilde_t: Vec<DMatrix<f64>>,
     feedforward: Vec<DVector<f64>>,
     feedback: Vec<DMatrix<f64>>,
     derivatives: Derivatives,
@@ -103,8 +100,6 @@ impl Bilqr {
             cost_history: Vec::with_capacity(settings.max_iterations + 1),
             a_tilde: vec![DMatrix::zeros(nb, nb); horizon],
             b_tilde: vec![DMatrix::zeros(nb, na); horizon],
-            a_tilde_t: vec![DMatrix::zeros(nb, nb); horizon],
-            b_tilde_t: vec![DMatrix::zeros(na, nb); horizon],
             feedforward: vec![DVector::zeros(na); horizon],
             feedback: vec![DMatrix::zeros(na, nb); horizon],
             derivatives: Derivatives::new(nb, na),
@@ -267,8 +262,6 @@ impl Bilqr {
                 &mut self.b_tilde[step],
             );
             debug_assert!(linearised.is_ok());
-            self.a_tilde_t[step].tr_copy_from(&self.a_tilde[step]);
-            self.b_tilde_t[step].tr_copy_from(&self.b_tilde[step]);
         }
     }
 
@@ -284,7 +277,6 @@ impl Bilqr {
         let (mut linear, mut quadratic) = (0.0, 0.0);
         for t in (0..horizon).rev() {
             let (a_t, b_t) = (&self.a_tilde[t], &self.b_tilde[t]);
-            let (a_tt, b_tt) = (&self.a_tilde_t[t], &self.b_tilde_t[t]);
             let action = &self.nominal.actions[t];
             self.objective.stage_derivatives(
                 &self.nominal.beliefs[t],
@@ -293,17 +285,17 @@ impl Bilqr {
             );
             // Q-function of the belief-space Gauss–Newton model.
             self.q_b.copy_from(&self.derivatives.l_b);
-            self.q_b.gemv(1.0, a_tt, &self.v_b, 1.0);
+            self.q_b.gemv_tr(1.0, a_t, &self.v_b, 1.0);
             self.q_a.copy_from(&self.derivatives.l_a);
-            self.q_a.gemv(1.0, b_tt, &self.v_b, 1.0);
-            self.va.gemm(1.0, &self.v_bb, a_t, 0.0);
-            self.vb.gemm(1.0, &self.v_bb, b_t, 0.0);
-            self.q_bb.gemm(1.0, a_tt, &self.va, 0.0);
+            self.q_a.gemv_tr(1.0, b_t, &self.v_b, 1.0);
+            set_product(&mut self.va, 1.0, view(&self.v_bb), view(a_t));
+            set_product(&mut self.vb, 1.0, view(&self.v_bb), view(b_t));
+            set_product(&mut self.q_bb, 1.0, view(a_t).transpose(), view(&self.va));
             for i in 0..self.q_bb.nrows() {
                 self.q_bb[(i, i)] += self.derivatives.l_bb[i];
             }
-            self.q_ab.gemm(1.0, b_tt, &self.va, 0.0);
-            self.q_aa.gemm(1.0, b_tt, &self.vb, 0.0);
+            set_product(&mut self.q_ab, 1.0, view(b_t).transpose(), view(&self.va));
+            set_product(&mut self.q_aa, 1.0, view(b_t).transpose(), view(&self.vb));
             for i in 0..self.q_aa.nrows() {
                 self.q_aa[(i, i)] += self.derivatives.l_aa[i];
             }
@@ -338,7 +330,7 @@ impl Bilqr {
             // V_bb = Q_bb + Kᵀ(Q_aa K + Q_ab) + Q_abᵀ K: rank-na terms, upper triangle mirrored
             // so V_bb is exactly symmetric.
             self.kq.copy_from(&self.q_ab);
-            self.kq.gemm(1.0, &self.q_aa, big_k, 1.0);
+            add_product(&mut self.kq, 1.0, view(&self.q_aa), view(big_k));
             symmetric_low_rank_update(&self.q_bb, big_k, &self.kq, &self.q_ab, &mut self.v_bb);
         }
         Some((linear, quadratic))
@@ -358,7 +350,9 @@ impl Bilqr {
                         .actions
                         .iter()
                         .zip(&self.candidate.actions)
-                        .map(|(old, new)| (old - new).amax())
+                        .flat_map(|(old, new)| {
+                            old.iter().zip(new.iter()).map(|(o, n)| (o - n).abs())
+                        })
                         .fold(0.0, f64::max);
                     std::mem::swap(&mut self.nominal, &mut self.candidate);
                     return Some(change);

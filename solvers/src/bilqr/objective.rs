@@ -114,7 +114,8 @@ impl Objective {
             self.theta_block = DMatrix::zeros(self.n - nx, self.n - nx);
             return None;
         };
-        let logdet = chol.l_dirty().diagonal().iter().map(|d| 2.0 * d.ln()).sum();
+        let factor = chol.l_dirty();
+        let logdet = (0..factor.nrows()).map(|i| 2.0 * factor[(i, i)].ln()).sum();
         self.theta_inverse.fill_with_identity();
         chol.solve_mut(&mut self.theta_inverse);
         self.theta_block = chol.unpack_dirty();
