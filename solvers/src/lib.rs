@@ -5,6 +5,7 @@
 mod belief;
 mod cost;
 mod ekf;
+mod mpc;
 mod planner;
 mod random;
 mod settings;
@@ -12,6 +13,7 @@ mod settings;
 pub use belief::{Belief, BeliefError};
 pub use cost::{Cost, CostError, UncertaintyMeasure};
 pub use ekf::{CovarianceStep, Ekf, Estimator, EstimatorError};
+pub use mpc::{Mpc, MpcError};
 pub use planner::{Plan, PlanError, PlanReport, Planner, PredictedHorizon, Termination};
 pub use random::RandomPlanner;
 pub use settings::{BilqrSettings, MpcSettings, SettingsError};

@@ -21,6 +21,8 @@ pub enum Termination {
     LineSearchFailed,
     /// Regularisation rose to its cap without a positive definite `Q_uu`.
     RegularisationExhausted,
+    /// The inner QP solver failed; the plan is the best feasible one found before.
+    QpFailed,
     /// The planner does not iterate (e.g. random inputs).
     NotIterative,
 }
