@@ -8,6 +8,7 @@ mod ekf;
 mod mpc;
 mod planner;
 mod random;
+mod regression;
 mod settings;
 
 pub use belief::{Belief, BeliefError};
@@ -16,4 +17,5 @@ pub use ekf::{CovarianceStep, Ekf, Estimator, EstimatorError};
 pub use mpc::{Mpc, MpcError};
 pub use planner::{Plan, PlanError, PlanReport, Planner, PredictedHorizon, Termination};
 pub use random::RandomPlanner;
+pub use regression::{NotApplicable, Regression};
 pub use settings::{BilqrSettings, MpcSettings, SettingsError};

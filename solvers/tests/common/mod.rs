@@ -30,6 +30,8 @@ pub struct Outcome {
     /// Mean realised stage cost on the true states.
     pub cost: f64,
     pub qp_solves: usize,
+    /// Largest `|x|` of the true states (SPEC §1 counts seeds past 1e6 as diverged).
+    pub max_abs_state: f64,
     /// The estimator's typed failure, which ends the rollout as it ends a harness seed.
     pub failure: Option<(usize, EstimatorError)>,
 }
@@ -60,6 +62,7 @@ pub fn rollout(
     let (mut successes, mut total_cost, mut qp_solves) = (0, 0.0, 0);
     let mut actions = Vec::with_capacity(steps);
     let mut failure = None;
+    let mut max_abs_state = x.amax();
     for t in 0..steps {
         let plan = planner
             .plan(estimator.belief(), t, &mut planning)
@@ -77,6 +80,7 @@ pub fn rollout(
         plant.observe(x.as_slice(), o.as_mut_slice());
         o += sample_gaussian(&observation_noise, &mut observation);
         successes += usize::from(plant.success(x.as_slice()));
+        max_abs_state = max_abs_state.max(x.amax());
         actions.push(a);
         if let Err(e) = estimator.update(&actions[t], &o) {
             failure = Some((t, e));
@@ -90,6 +94,7 @@ pub fn rollout(
         success: successes as f64 / steps as f64,
         cost: total_cost / steps as f64,
         qp_solves,
+        max_abs_state,
         failure,
     }
 }
