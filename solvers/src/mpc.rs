@@ -369,14 +369,18 @@ impl CondensedQp {
     fn solve(&mut self, inputs: &[f64], bounds: &Bounds) -> Result<(), MpcError> {
         let nv = self.step.len();
         let na = bounds.lower.len();
+        // On diverging aircraft seeds g reaches 1e12 beside R = 1; the minimiser is unchanged by
+        // a common scale, and clarabel's equilibration alone then misreads the QP as infeasible.
+        let scale = self.hessian.amax().max(self.gradient.amax());
         let mut k = 0;
         for j in 0..nv {
             for i in 0..=j {
                 // Symmetrise against rounding in the product Γᵀ Q̄ Γ.
-                self.p.nzval[k] = 0.5 * (self.hessian[(i, j)] + self.hessian[(j, i)]);
+                self.p.nzval[k] = 0.5 * (self.hessian[(i, j)] + self.hessian[(j, i)]) / scale;
                 k += 1;
             }
         }
+        self.gradient /= scale;
         for (v, a) in inputs.iter().enumerate() {
             self.rhs[v] = bounds.upper[v % na] - a;
             self.rhs[nv + v] = a - bounds.lower[v % na];
