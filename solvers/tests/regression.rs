@@ -6,7 +6,7 @@ mod common;
 use std::sync::Arc;
 
 use common::{LinearModel, linear_plant, mean, rollout, streams};
-use domains::{Domain, Gaussian, Observability, Plant, build_plant, sample_gaussian};
+use domains::{Domain, Gaussian, LinearPlant, Observability, Plant, build_plant, sample_gaussian};
 use nalgebra::{DMatrix, DVector};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -23,6 +23,14 @@ fn max_relative_difference(a: &[f64], b: &[f64]) -> f64 {
         .zip(b)
         .fold(0.0_f64, |m, (x, y)| m.max((x - y).abs()))
         / scale
+}
+
+/// `μθ` and `Σθθ` of `belief` equal `mean` and `cov` to 1e-9 relative.
+fn assert_theta_posterior(belief: &Belief, mean: &[f64], cov: &[f64], step: usize) {
+    let mean_diff = max_relative_difference(belief.theta_mean().as_slice(), mean);
+    let cov_diff = max_relative_difference(belief.theta_cov().into_owned().as_slice(), cov);
+    assert!(mean_diff < 1e-9, "step {step}: μθ differs by {mean_diff:e}");
+    assert!(cov_diff < 1e-9, "step {step}: Σθθ differs by {cov_diff:e}");
 }
 
 /// A simulated episode of the linear plant under random inputs: `(inputs, observations)`.
@@ -101,11 +109,23 @@ fn batch_posterior(
     (mean, cov)
 }
 
+type Episode = (
+    Arc<LinearPlant>,
+    LinearModel,
+    Vec<DVector<f64>>,
+    Vec<DVector<f64>>,
+);
+
+/// A random linear plant and one simulated episode of it.
+fn linear_case(seed: u64, steps: usize) -> Episode {
+    let (plant, model) = linear_plant(&mut ChaCha8Rng::seed_from_u64(seed), 1.0);
+    let (inputs, observations) = linear_episode(plant.as_ref(), &model, steps);
+    (plant, model, inputs, observations)
+}
+
 #[test]
 fn regression_matches_closed_form_posterior_on_linear_gaussian_plant() {
-    let mut rng = ChaCha8Rng::seed_from_u64(21);
-    let (plant, model) = linear_plant(&mut rng, 1.0);
-    let (inputs, observations) = linear_episode(plant.as_ref(), &model, 20);
+    let (plant, model, inputs, observations) = linear_case(21, 20);
     let prior = Belief::from_prior(&plant.spec().prior, 3);
     let mut regression = Regression::new(plant.clone(), prior).unwrap();
     for t in 0..inputs.len() {
@@ -113,37 +133,27 @@ fn regression_matches_closed_form_posterior_on_linear_gaussian_plant() {
         let (mean, cov) =
             batch_posterior(plant.as_ref(), &model, &inputs[..=t], &observations[..=t]);
         let b = regression.belief();
-        let mean_diff = max_relative_difference(b.theta_mean().as_slice(), mean.as_slice());
-        let cov_diff =
-            max_relative_difference(b.theta_cov().into_owned().as_slice(), cov.as_slice());
-        assert!(mean_diff < 1e-9, "step {t}: μθ differs by {mean_diff:e}");
-        assert!(cov_diff < 1e-9, "step {t}: Σθθ differs by {cov_diff:e}");
+        assert_theta_posterior(b, mean.as_slice(), cov.as_slice(), t);
         assert_eq!(b.state_mean(), observations[t].rows(0, 3));
     }
 }
 
 #[test]
 fn regression_equals_kalman_filter_marginal_on_linear_gaussian_plant() {
-    let mut rng = ChaCha8Rng::seed_from_u64(22);
-    let (plant, model) = linear_plant(&mut rng, 1.0);
-    let (inputs, observations) = linear_episode(plant.as_ref(), &model, 30);
+    let (plant, _, inputs, observations) = linear_case(22, 30);
     let prior = Belief::from_prior(&plant.spec().prior, 3);
     let mut regression = Regression::new(plant.clone(), prior.clone()).unwrap();
     let mut kalman = Ekf::new(plant.clone(), prior);
     for (t, (a, o)) in inputs.iter().zip(&observations).enumerate() {
         regression.update(a, o).unwrap();
         kalman.update(a, o).unwrap();
-        let (r, k) = (regression.belief(), kalman.belief());
-        let mean_diff = max_relative_difference(
-            r.theta_mean().as_slice(),
+        let k = kalman.belief();
+        assert_theta_posterior(
+            regression.belief(),
             k.theta_mean().into_owned().as_slice(),
-        );
-        let cov_diff = max_relative_difference(
-            r.theta_cov().into_owned().as_slice(),
             k.theta_cov().into_owned().as_slice(),
+            t,
         );
-        assert!(mean_diff < 1e-9, "step {t}: μθ differs by {mean_diff:e}");
-        assert!(cov_diff < 1e-9, "step {t}: Σθθ differs by {cov_diff:e}");
     }
 }
 
