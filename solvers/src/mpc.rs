@@ -124,9 +124,8 @@ impl Mpc {
     fn warm_start(&mut self) {
         let na = self.na;
         if self.has_plan {
+            // Shifting left leaves the old last input in the last slot, repeated.
             self.inputs.copy_within(na.., 0);
-            let last = self.inputs.len() - na;
-            self.inputs.copy_within(last - na..last, last);
         } else {
             self.inputs.fill(0.0);
         }
