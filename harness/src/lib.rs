@@ -1,1 +1,26 @@
+//! The harness of miac-bench (SPEC §5): experiment files, deterministic random streams, the
+//! solver registry, rollouts, scoring and result files, driven by the `miac` CLI. It reads plants
+//! through `domains::Plant` and solvers through `solvers::{Planner, Estimator}` only.
 
+/// The crates a planner written elsewhere implements against, at the versions the harness uses.
+pub use {domains, solvers};
+
+pub mod config;
+pub mod registry;
+pub mod report;
+pub mod rollout;
+pub mod run;
+pub mod score;
+pub mod streams;
+
+pub use config::{ConfigError, Experiment, Task};
+pub use registry::{NotApplicable, PlannerSettings, Registry, Solver, SolverContext, SolverEntry};
+pub use rollout::{
+    Cell, Failure, FailureKind, NoObserver, ParameterJump, Rollout, RolloutObserver, StepRecord,
+    rollout,
+};
+pub use run::{ExperimentResults, RunError, RunOptions, ScoredSolver, SolverResults, run};
+pub use score::{
+    DIVERGENCE_THRESHOLD, FinalMetrics, MeanSe, SeedOutcome, SeedScore, SolverSummary,
+};
+pub use streams::{Purpose, Seed, SeedStreams, StreamKey};

@@ -1,0 +1,386 @@
+//! Experiment files (TOML): one cell — domain, observability, task and its costs (SPEC §3) — and
+//! the solvers and seeds to run on it (SPEC §5). Everything is checked on load, and every error is
+//! one line that names the field and what is allowed.
+
+use std::sync::Arc;
+
+use domains::{Domain, Observability, Plant, UnknownName, build_plant};
+use nalgebra::{DMatrix, DVector};
+use serde::{Deserialize, Serialize};
+use solvers::{BilqrSettings, Cost, MpcSettings, SettingsError, UncertaintyMeasure};
+use thiserror::Error;
+
+use crate::registry::{PlannerSettings, Registry};
+use crate::rollout::{Cell, ParameterJump};
+use crate::streams::StreamKey;
+
+/// SysID scores the final belief; MIAC also scores the realised cost and success (SPEC §5).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Task {
+    Sysid,
+    Miac,
+}
+
+pub const MAX_SEEDS: u32 = 1_000_000;
+pub const MAX_STEPS: usize = 100_000;
+
+#[derive(Debug, Error, PartialEq)]
+pub enum ConfigError {
+    /// Malformed TOML, an unknown field or a value of the wrong type, as toml reports it.
+    #[error("{at}: {message}")]
+    Syntax { at: String, message: String },
+    #[error("{field}: {problem}")]
+    Invalid { field: String, problem: String },
+    #[error(transparent)]
+    UnknownName(#[from] UnknownName),
+    #[error(transparent)]
+    Settings(#[from] SettingsError),
+}
+
+fn invalid(field: impl Into<String>, problem: impl Into<String>) -> ConfigError {
+    ConfigError::Invalid {
+        field: field.into(),
+        problem: problem.into(),
+    }
+}
+
+/// A checked experiment.
+#[derive(Debug)]
+pub struct Experiment {
+    /// Names the output folder `results/<name>/`.
+    pub name: String,
+    pub domain: Domain,
+    pub observability: Observability,
+    pub solvers: Vec<String>,
+    pub seeds: u32,
+    pub cell: Cell,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ExperimentFile {
+    name: String,
+    domain: Domain,
+    observability: Observability,
+    task: Task,
+    solvers: Vec<String>,
+    seeds: u32,
+    steps: Option<usize>,
+    streams: Option<String>,
+    cost: CostFile,
+    #[serde(default)]
+    plant: PlantOverrides,
+    #[serde(default)]
+    bilqr: BilqrSettings,
+    #[serde(default)]
+    mpc: MpcSettings,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CostFile {
+    q: Vec<f64>,
+    r: Vec<f64>,
+    q_terminal: Vec<f64>,
+    lambda_theta: f64,
+    lambda_rest: f64,
+    #[serde(default)]
+    measure: UncertaintyMeasure,
+    goal: Option<Vec<f64>>,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct PlantOverrides {
+    w_x: Option<Vec<f64>>,
+    v: Option<Vec<f64>>,
+    w_theta: Option<Vec<f64>>,
+    #[serde(default)]
+    parameter_jumps: Vec<JumpFile>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct JumpFile {
+    step: usize,
+    delta: Vec<f64>,
+}
+
+impl Experiment {
+    /// Parses and checks an experiment file; solver names must be in `registry`.
+    pub fn from_toml(text: &str, registry: &Registry) -> Result<Self, ConfigError> {
+        let file: ExperimentFile = toml::from_str(text).map_err(|e| syntax_error(text, &e))?;
+        check_name(&file.name)?;
+        check_solvers(&file.solvers, registry)?;
+        let mut plant = build_plant(file.domain, file.observability)?;
+        apply_overrides(plant.as_mut(), &file.plant)?;
+        let steps = file.steps.unwrap_or(plant.spec().episode_length);
+        if !(1..=MAX_STEPS).contains(&steps) {
+            return Err(invalid(
+                "steps",
+                format!("{steps} is out of range: a whole number from 1 to {MAX_STEPS}"),
+            ));
+        }
+        plant.spec_mut().episode_length = steps;
+        let cost = build_cost(file.cost, plant.as_mut())?;
+        file.bilqr.validate()?;
+        file.mpc.validate()?;
+        let parameter_jumps = build_jumps(&file.plant.parameter_jumps, plant.as_ref(), steps)?;
+        let streams = file.streams.unwrap_or_else(|| {
+            format!(
+                "{}-{}",
+                file_name_of(&file.domain),
+                file_name_of(&file.observability)
+            )
+        });
+        if streams.is_empty() {
+            return Err(invalid("streams", "must not be empty"));
+        }
+        let mut experiment = Self {
+            name: file.name,
+            domain: file.domain,
+            observability: file.observability,
+            solvers: file.solvers,
+            seeds: 0,
+            cell: Cell {
+                plant: Arc::from(plant),
+                task: file.task,
+                cost,
+                settings: PlannerSettings {
+                    bilqr: file.bilqr,
+                    mpc: file.mpc,
+                },
+                steps,
+                parameter_jumps,
+                streams: StreamKey::new(&streams),
+            },
+        };
+        experiment.set_seeds(file.seeds)?;
+        Ok(experiment)
+    }
+
+    /// Runs seeds `0..seeds`; also the CLI's `--seeds`.
+    pub fn set_seeds(&mut self, seeds: u32) -> Result<(), ConfigError> {
+        if !(1..=MAX_SEEDS).contains(&seeds) {
+            return Err(invalid(
+                "seeds",
+                format!("{seeds} is out of range: a whole number from 1 to {MAX_SEEDS}"),
+            ));
+        }
+        self.seeds = seeds;
+        Ok(())
+    }
+}
+
+/// The name a unit enum (domain, observability, task, termination) has in experiment and result
+/// files, read from its serde derive so that the two never disagree.
+pub fn file_name_of(value: &impl Serialize) -> String {
+    match serde_json::to_value(value) {
+        Ok(serde_json::Value::String(name)) => name,
+        _ => String::from("?"),
+    }
+}
+
+/// One line: where (the line number and its text, or the top level for a missing top-level
+/// field, which toml places at the empty span `0..0`) and toml's message.
+fn syntax_error(text: &str, error: &toml::de::Error) -> ConfigError {
+    let at = match error.span() {
+        Some(span) if span.end > 0 => {
+            let start = span.start.min(text.len());
+            let line = text[..start].matches('\n').count() + 1;
+            let source = text.lines().nth(line - 1).unwrap_or("").trim();
+            format!("line {line} (`{source}`)")
+        }
+        _ => "top level".to_owned(),
+    };
+    ConfigError::Syntax {
+        at,
+        message: error.message().trim().replace('\n', "; "),
+    }
+}
+
+fn check_name(name: &str) -> Result<(), ConfigError> {
+    let allowed = |c: char| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.');
+    if name.is_empty() || name.starts_with('.') || !name.chars().all(allowed) {
+        return Err(invalid(
+            "name",
+            format!(
+                "{name:?} is not allowed: it names a folder, so use letters, digits, '-', '_' \
+                 and '.', not first"
+            ),
+        ));
+    }
+    Ok(())
+}
+
+fn check_solvers(solvers: &[String], registry: &Registry) -> Result<(), ConfigError> {
+    if solvers.is_empty() {
+        let known = registry.names().collect::<Vec<_>>().join(", ");
+        return Err(invalid(
+            "solvers",
+            format!("name at least one; known: {known}"),
+        ));
+    }
+    for (i, name) in solvers.iter().enumerate() {
+        registry.get(name)?;
+        if solvers[..i].contains(name) {
+            return Err(invalid("solvers", format!("{name:?} is listed twice")));
+        }
+    }
+    Ok(())
+}
+
+/// A diagonal override: the right length, and entries finite and at least `min` (strictly above
+/// it when `strict`).
+fn diagonal(
+    field: &str,
+    values: &[f64],
+    plant: &dyn Plant,
+    len: usize,
+    strict: bool,
+) -> Result<DMatrix<f64>, ConfigError> {
+    check_length(field, values, plant, len)?;
+    if let Some(v) = values
+        .iter()
+        .find(|v| !v.is_finite() || **v < 0.0 || (strict && **v == 0.0))
+    {
+        let allowed = if strict { "> 0" } else { "≥ 0" };
+        return Err(invalid(
+            field,
+            format!("{v} is not allowed; noise variances must be finite and {allowed}"),
+        ));
+    }
+    Ok(DMatrix::from_diagonal(&DVector::from_column_slice(values)))
+}
+
+fn check_length(
+    field: &str,
+    values: &[f64],
+    plant: &dyn Plant,
+    len: usize,
+) -> Result<(), ConfigError> {
+    if values.len() == len {
+        Ok(())
+    } else {
+        Err(invalid(
+            field,
+            format!(
+                "has {} entries, {} needs {len}",
+                values.len(),
+                plant.spec().name
+            ),
+        ))
+    }
+}
+
+fn apply_overrides(plant: &mut dyn Plant, overrides: &PlantOverrides) -> Result<(), ConfigError> {
+    let dims = plant.spec().dims;
+    if let Some(w_x) = &overrides.w_x {
+        plant.spec_mut().process_noise = diagonal("plant.w_x", w_x, plant, dims.nx, false)?;
+    }
+    if let Some(v) = &overrides.v {
+        // A zero observation variance collapses the EKF's covariance to singular.
+        plant.spec_mut().observation_noise = diagonal("plant.v", v, plant, dims.ny, true)?;
+    }
+    if let Some(w_theta) = &overrides.w_theta {
+        plant.spec_mut().parameter_noise =
+            diagonal("plant.w_theta", w_theta, plant, dims.ntheta, false)?;
+    }
+    Ok(())
+}
+
+/// The task's cost; a `goal` also moves the plant's goal, so that the success test follows it.
+fn build_cost(file: CostFile, plant: &mut dyn Plant) -> Result<Cost, ConfigError> {
+    if let Some(goal) = &file.goal {
+        check_length("cost.goal", goal, plant, plant.spec().dims.nx)?;
+        if let Some(g) = goal.iter().find(|g| !g.is_finite()) {
+            return Err(invalid("cost.goal", format!("{g} is not finite")));
+        }
+        plant.spec_mut().goal = DVector::from_column_slice(goal);
+    }
+    let cost = Cost {
+        goal: plant.spec().goal.clone(),
+        state_weight: DVector::from_vec(file.q),
+        input_weight: DVector::from_vec(file.r),
+        terminal_weight: DVector::from_vec(file.q_terminal),
+        measure: file.measure,
+        lambda_theta: file.lambda_theta,
+        lambda_rest: file.lambda_rest,
+    };
+    let dims = plant.spec().dims;
+    cost.validate(dims.nx, dims.na)
+        .map_err(|e| invalid(format!("cost.{}", e.field), e.problem))?;
+    Ok(cost)
+}
+
+fn build_jumps(
+    jumps: &[JumpFile],
+    plant: &dyn Plant,
+    steps: usize,
+) -> Result<Vec<ParameterJump>, ConfigError> {
+    jumps
+        .iter()
+        .map(|jump| {
+            let field = "plant.parameter_jumps";
+            if !(1..=steps).contains(&jump.step) {
+                return Err(invalid(
+                    format!("{field}.step"),
+                    format!("{} is out of range: from 1 to steps = {steps}", jump.step),
+                ));
+            }
+            let delta = format!("{field}.delta");
+            check_length(&delta, &jump.delta, plant, plant.spec().dims.ntheta)?;
+            if let Some(d) = jump.delta.iter().find(|d| !d.is_finite()) {
+                return Err(invalid(delta, format!("{d} is not finite")));
+            }
+            Ok(ParameterJump {
+                step: jump.step,
+                delta: DVector::from_column_slice(&jump.delta),
+            })
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const QUICKSTART: &str = include_str!("../experiments/quickstart.toml");
+
+    #[test]
+    fn quickstart_loads_with_the_plant_defaults() {
+        let e = Experiment::from_toml(QUICKSTART, &Registry::builtin()).unwrap();
+        assert_eq!(e.cell.steps, 30);
+        assert_eq!(e.cell.streams.name(), "cartpole-full");
+        assert_eq!(e.cell.plant.spec().name, "cartpole-full");
+    }
+
+    #[test]
+    fn overrides_reach_the_plant_and_goal_moves_the_success_test() {
+        let text = QUICKSTART.replace("[cost]", "steps = 7\n[cost]\ngoal = [0.0, 3.0, 0.0, 0.0]")
+            + "\n[plant]\nw_x = [1.0, 2.0, 3.0, 4.0]\nw_theta = [1e-3]\n\
+             [[plant.parameter_jumps]]\nstep = 5\ndelta = [1.0]\n";
+        let e = Experiment::from_toml(&text, &Registry::builtin()).unwrap();
+        let spec = e.cell.plant.spec();
+        assert_eq!(spec.process_noise[(2, 2)], 3.0);
+        assert_eq!(spec.parameter_noise[(0, 0)], 1e-3);
+        assert_eq!(spec.episode_length, 7);
+        assert_eq!(e.cell.cost.goal[1], 3.0);
+        assert!(e.cell.plant.success(&[0.0, 3.1, 0.0, 0.0]));
+        assert!(!e.cell.plant.success(&[0.0, 1.5, 0.0, 0.0]));
+        assert_eq!(e.cell.parameter_jumps[0].step, 5);
+    }
+
+    #[test]
+    fn jump_outside_the_episode_is_rejected() {
+        let text =
+            QUICKSTART.to_owned() + "\n[[plant.parameter_jumps]]\nstep = 31\ndelta = [1.0]\n";
+        let err = Experiment::from_toml(&text, &Registry::builtin()).unwrap_err();
+        assert!(
+            err.to_string()
+                .starts_with("plant.parameter_jumps.step: 31"),
+            "{err}"
+        );
+    }
+}

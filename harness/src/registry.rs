@@ -1,0 +1,128 @@
+//! Solver names (SPEC §4: a solver is a planner plus an estimator). Each name maps to two
+//! constructors that build a fresh planner and estimator for every rollout; adding a solver is one
+//! `with` line, and crates outside the workspace register their own the same way.
+
+use std::sync::Arc;
+
+use domains::{Plant, UnknownName};
+use solvers::{Belief, BilqrSettings, Cost, Ekf, Estimator, MpcSettings, Planner, RandomPlanner};
+use thiserror::Error;
+
+/// The experiment's settings of the iterative planners.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct PlannerSettings {
+    pub bilqr: BilqrSettings,
+    pub mpc: MpcSettings,
+}
+
+/// What a constructor may read: the plant after the experiment's overrides, the task's cost, the
+/// planner settings and the prior belief every rollout starts from.
+pub struct SolverContext<'a> {
+    pub plant: &'a Arc<dyn Plant>,
+    pub cost: &'a Cost,
+    pub settings: &'a PlannerSettings,
+    pub prior: &'a Belief,
+}
+
+/// A solver that does not apply to a cell (e.g. regression under partial observation); tables
+/// show "–" for it, and it is not a failure.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+#[error("{0}")]
+pub struct NotApplicable(pub String);
+
+pub type BuildPlanner =
+    dyn Fn(&SolverContext<'_>) -> Result<Box<dyn Planner>, NotApplicable> + Send + Sync;
+pub type BuildEstimator =
+    dyn Fn(&SolverContext<'_>) -> Result<Box<dyn Estimator>, NotApplicable> + Send + Sync;
+
+/// A planner and an estimator, fresh for one rollout.
+pub struct Solver {
+    pub planner: Box<dyn Planner>,
+    pub estimator: Box<dyn Estimator>,
+}
+
+/// One named solver.
+#[derive(Clone)]
+pub struct SolverEntry {
+    name: String,
+    planner: Arc<BuildPlanner>,
+    estimator: Arc<BuildEstimator>,
+}
+
+impl SolverEntry {
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    pub fn build(&self, context: &SolverContext<'_>) -> Result<Solver, NotApplicable> {
+        Ok(Solver {
+            planner: (self.planner)(context)?,
+            estimator: (self.estimator)(context)?,
+        })
+    }
+}
+
+/// The solvers an experiment file may name, in registration order.
+#[derive(Clone, Default)]
+pub struct Registry {
+    entries: Vec<SolverEntry>,
+}
+
+impl Registry {
+    /// The solvers of miac-bench.
+    pub fn builtin() -> Self {
+        Self::default().with("random+ekf", random, ekf)
+    }
+
+    /// Adds `name`, replacing an earlier solver of that name.
+    pub fn with(
+        mut self,
+        name: &str,
+        planner: impl Fn(&SolverContext<'_>) -> Result<Box<dyn Planner>, NotApplicable>
+        + Send
+        + Sync
+        + 'static,
+        estimator: impl Fn(&SolverContext<'_>) -> Result<Box<dyn Estimator>, NotApplicable>
+        + Send
+        + Sync
+        + 'static,
+    ) -> Self {
+        self.entries.retain(|e| e.name != name);
+        self.entries.push(SolverEntry {
+            name: name.to_owned(),
+            planner: Arc::new(planner),
+            estimator: Arc::new(estimator),
+        });
+        self
+    }
+
+    pub fn get(&self, name: &str) -> Result<&SolverEntry, UnknownName> {
+        self.entries
+            .iter()
+            .find(|e| e.name == name)
+            .ok_or_else(|| UnknownName {
+                field: "solvers",
+                given: name.to_owned(),
+                known: self.names().collect::<Vec<_>>().join(", "),
+            })
+    }
+
+    pub fn names(&self) -> impl Iterator<Item = &str> {
+        self.entries.iter().map(|e| e.name.as_str())
+    }
+}
+
+/// Uniform inputs inside the plant's bounds (SPEC §4 "Random").
+pub fn random(context: &SolverContext<'_>) -> Result<Box<dyn Planner>, NotApplicable> {
+    Ok(Box::new(RandomPlanner::new(
+        context.plant.spec().bounds.clone(),
+    )))
+}
+
+/// The joint EKF (SPEC §4 "EKF"), starting at the prior.
+pub fn ekf(context: &SolverContext<'_>) -> Result<Box<dyn Estimator>, NotApplicable> {
+    Ok(Box::new(Ekf::new(
+        Arc::clone(context.plant),
+        context.prior.clone(),
+    )))
+}

@@ -1,0 +1,201 @@
+//! Scores of SPEC §5: per seed at the final step `tr(Σθθ)` and `log p(θ̂)`, for MIAC the realised
+//! cost and success on the true states, and per solver the mean ± standard error over the seeds
+//! that did not fail, with the failed and diverged seeds counted beside them.
+
+use std::collections::BTreeMap;
+
+use solvers::Termination;
+
+use crate::config::Task;
+use crate::rollout::{Cell, Failure, FailureKind, Rollout};
+use crate::streams::Seed;
+
+/// SPEC §1: a seed whose true state passes this is reported as diverged, not failed.
+pub const DIVERGENCE_THRESHOLD: f64 = 1e6;
+
+/// The metrics of a seed that ran all its steps.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FinalMetrics {
+    pub theta_trace: f64,
+    /// `log N(θ_true; μθ, Σθθ)` at the final step.
+    pub log_density: f64,
+    /// MIAC: mean of `(x_t − x_goal)ᵀ Q (x_t − x_goal) + a_tᵀ R a_t` over the steps, `x_t` the
+    /// true state `a_t` was applied in.
+    pub cost: Option<f64>,
+    /// MIAC: fraction of steps whose resulting true state passes the plant's success test.
+    pub success: Option<f64>,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub enum SeedOutcome {
+    Completed(FinalMetrics),
+    Failed(Failure),
+}
+
+/// One seed's results; everything but `outcome` covers the steps done, failed or not.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SeedScore {
+    pub seed: Seed,
+    pub steps_completed: usize,
+    pub max_abs_state: f64,
+    pub diverged: bool,
+    pub terminations: BTreeMap<Termination, usize>,
+    /// Mean planner iterations per step; `None` if no step was done.
+    pub mean_iterations: Option<f64>,
+    pub outcome: SeedOutcome,
+}
+
+pub fn score_rollout(cell: &Cell, rollout: &Rollout) -> SeedScore {
+    let steps = &rollout.steps;
+    let mut terminations = BTreeMap::new();
+    for step in steps {
+        *terminations.entry(step.termination).or_insert(0) += 1;
+    }
+    let mean_iterations = mean(steps.iter().map(|s| s.iterations as f64));
+    let outcome = match &rollout.failure {
+        Some(failure) => SeedOutcome::Failed(failure.clone()),
+        None => final_metrics(cell, rollout),
+    };
+    SeedScore {
+        seed: rollout.seed,
+        steps_completed: steps.len(),
+        max_abs_state: rollout.max_abs_state,
+        diverged: rollout.max_abs_state > DIVERGENCE_THRESHOLD,
+        terminations,
+        mean_iterations,
+        outcome,
+    }
+}
+
+fn final_metrics(cell: &Cell, rollout: &Rollout) -> SeedOutcome {
+    let belief = &rollout.final_belief;
+    let log_density = match belief.theta_log_density(rollout.final_theta().as_slice()) {
+        Ok(value) => value,
+        Err(_) => {
+            return SeedOutcome::Failed(Failure {
+                step: rollout.steps.len(),
+                kind: FailureKind::CovarianceNotPositiveDefinite,
+            });
+        }
+    };
+    let miac = cell.task == Task::Miac;
+    let plant = cell.plant.as_ref();
+    let cost = miac
+        .then(|| {
+            mean(rollout.steps.iter().enumerate().map(|(t, step)| {
+                cell.cost
+                    .stage(rollout.state_at(t).as_slice(), step.action.as_slice())
+            }))
+        })
+        .flatten();
+    let success = miac
+        .then(|| {
+            mean(
+                rollout
+                    .steps
+                    .iter()
+                    .map(|step| f64::from(u8::from(plant.success(step.state.as_slice())))),
+            )
+        })
+        .flatten();
+    SeedOutcome::Completed(FinalMetrics {
+        theta_trace: belief.theta_trace(),
+        log_density,
+        cost,
+        success,
+    })
+}
+
+/// Mean and standard error `sd/√n` (sample sd); `se` is `None` for fewer than two values.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MeanSe {
+    pub mean: f64,
+    pub se: Option<f64>,
+    pub n: usize,
+}
+
+impl MeanSe {
+    pub fn of(values: impl Iterator<Item = f64>) -> Option<Self> {
+        let values: Vec<f64> = values.collect();
+        let n = values.len();
+        let mean = mean(values.iter().copied())?;
+        let se = (n >= 2).then(|| {
+            let ss: f64 = values.iter().map(|v| (v - mean) * (v - mean)).sum();
+            (ss / (n - 1) as f64).sqrt() / (n as f64).sqrt()
+        });
+        Some(Self { mean, se, n })
+    }
+}
+
+fn mean(values: impl Iterator<Item = f64>) -> Option<f64> {
+    let (sum, n) = values.fold((0.0, 0usize), |(s, n), v| (s + v, n + 1));
+    (n > 0).then(|| sum / n as f64)
+}
+
+/// One solver of a cell, over all its seeds.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SolverSummary {
+    pub seeds: usize,
+    pub failed: Vec<(Seed, Failure)>,
+    /// Seeds (failed or not) whose true state passed [`DIVERGENCE_THRESHOLD`].
+    pub diverged: usize,
+    pub theta_trace: Option<MeanSe>,
+    pub log_density: Option<MeanSe>,
+    pub cost: Option<MeanSe>,
+    pub success: Option<MeanSe>,
+    pub max_abs_state: Option<MeanSe>,
+    pub mean_iterations: Option<MeanSe>,
+    pub terminations: BTreeMap<Termination, usize>,
+}
+
+impl SolverSummary {
+    pub fn of(scores: &[SeedScore]) -> Self {
+        let completed: Vec<(&SeedScore, &FinalMetrics)> = scores
+            .iter()
+            .filter_map(|s| match &s.outcome {
+                SeedOutcome::Completed(m) => Some((s, m)),
+                SeedOutcome::Failed(_) => None,
+            })
+            .collect();
+        let over = |metric: fn(&SeedScore, &FinalMetrics) -> Option<f64>| {
+            MeanSe::of(completed.iter().filter_map(|(s, m)| metric(s, m)))
+        };
+        let mut terminations = BTreeMap::new();
+        for (termination, count) in scores.iter().flat_map(|s| &s.terminations) {
+            *terminations.entry(*termination).or_insert(0) += count;
+        }
+        Self {
+            seeds: scores.len(),
+            failed: scores
+                .iter()
+                .filter_map(|s| match &s.outcome {
+                    SeedOutcome::Failed(f) => Some((s.seed, f.clone())),
+                    SeedOutcome::Completed(_) => None,
+                })
+                .collect(),
+            diverged: scores.iter().filter(|s| s.diverged).count(),
+            theta_trace: over(|_, m| Some(m.theta_trace)),
+            log_density: over(|_, m| Some(m.log_density)),
+            cost: over(|_, m| m.cost),
+            success: over(|_, m| m.success),
+            max_abs_state: over(|s, _| Some(s.max_abs_state)),
+            mean_iterations: over(|s, _| s.mean_iterations),
+            terminations,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn standard_error_is_sample_sd_over_root_n() {
+        let m = MeanSe::of([1.0, 2.0, 3.0, 4.0].into_iter()).unwrap();
+        assert_eq!(m.mean, 2.5);
+        let sd = (5.0f64 / 3.0).sqrt();
+        assert!((m.se.unwrap() - sd / 2.0).abs() < 1e-15);
+        assert_eq!(MeanSe::of([7.0].into_iter()).unwrap().se, None);
+        assert_eq!(MeanSe::of(std::iter::empty()), None);
+    }
+}
