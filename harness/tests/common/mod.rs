@@ -1,0 +1,75 @@
+//! Experiment files for the integration tests: the five plants of SPEC §2 with the costs of
+//! SPEC §3, written as TOML so that every test also goes through the loader.
+#![allow(dead_code)] // each test file uses a different part
+
+use std::path::PathBuf;
+
+use harness::{Experiment, Registry};
+
+/// `(domain, observability)` of every plant.
+pub const PLANTS: [(&str, &str); 5] = [
+    ("cartpole", "full"),
+    ("cartpole", "partial"),
+    ("cartpole-upright", "full"),
+    ("aircraft", "full"),
+    ("aircraft", "partial"),
+];
+
+/// The `[cost]` table of SPEC §3 for a domain and task.
+pub fn cost_table(domain: &str, task: &str) -> &'static str {
+    match (domain.starts_with("cartpole"), task) {
+        (true, "sysid") => {
+            "q = [0, 0, 0, 0]\nr = [1e-4]\nq_terminal = [0, 0, 0, 0]\n\
+             lambda_theta = 1.0\nlambda_rest = 1e-4\n"
+        }
+        (true, _) => {
+            "q = [1e-10, 0.1, 1e-10, 0.1]\nr = [0.05]\nq_terminal = [1e-4, 0.1, 1e-4, 0.1]\n\
+             lambda_theta = 1.0\nlambda_rest = 1e-4\n"
+        }
+        (false, "sysid") => {
+            "q = [0, 0, 0, 0]\nr = [1e-5, 1e-5]\nq_terminal = [0, 0, 0, 0]\n\
+             lambda_theta = 1.0\nlambda_rest = 1e-5\n"
+        }
+        (false, _) => {
+            "q = [10, 50, 100, 10]\nr = [1, 10]\nq_terminal = [10, 50, 100, 10]\n\
+             lambda_theta = 10.0\nlambda_rest = 0.1\n"
+        }
+    }
+}
+
+pub fn experiment_toml(
+    domain: &str,
+    observability: &str,
+    task: &str,
+    solvers: &[&str],
+    seeds: u32,
+) -> String {
+    let solvers: Vec<String> = solvers.iter().map(|s| format!("{s:?}")).collect();
+    format!(
+        "name = \"{domain}-{observability}-{task}\"\ndomain = \"{domain}\"\n\
+         observability = \"{observability}\"\ntask = \"{task}\"\nsolvers = [{}]\nseeds = {seeds}\n\
+         \n[cost]\n{}",
+        solvers.join(", "),
+        cost_table(domain, task)
+    )
+}
+
+pub fn experiment(
+    registry: &Registry,
+    domain: &str,
+    observability: &str,
+    task: &str,
+    solvers: &[&str],
+    seeds: u32,
+) -> Experiment {
+    let text = experiment_toml(domain, observability, task, solvers, seeds);
+    Experiment::from_toml(&text, registry).unwrap_or_else(|e| panic!("{e}\n{text}"))
+}
+
+/// An empty folder of this test binary's own.
+pub fn scratch_dir(name: &str) -> PathBuf {
+    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(name);
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}

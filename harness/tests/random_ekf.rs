@@ -1,0 +1,140 @@
+//! Random + EKF on every plant over 150 seeds (SPEC §1, §4): no failures, diverged seeds counted,
+//! a covariance that stays symmetric positive definite, and identification on the cart-pole.
+
+mod common;
+
+use common::{PLANTS, experiment};
+use harness::solvers::{Belief, Plan};
+use harness::{
+    DIVERGENCE_THRESHOLD, Registry, RolloutObserver, RunOptions, Seed, StepRecord, rollout, run,
+};
+
+const SEEDS: u32 = 150;
+
+#[test]
+fn random_ekf_runs_150_seeds_on_every_plant_without_failure() {
+    let registry = Registry::builtin();
+    for (domain, observability) in PLANTS {
+        let e = experiment(
+            &registry,
+            domain,
+            observability,
+            "miac",
+            &["random+ekf"],
+            SEEDS,
+        );
+        let results = run(&e, &registry, &RunOptions::default()).unwrap();
+        let scored = results.solvers[0].outcome.as_ref().unwrap();
+        let s = &scored.summary;
+        let trace = s.theta_trace.unwrap();
+        println!(
+            "{domain}-{observability}: tr(Σθθ) {:.4e} ± {:.1e}, failed {}, diverged {}",
+            trace.mean,
+            trace.se.unwrap(),
+            s.failed.len(),
+            s.diverged
+        );
+        assert_eq!(s.seeds, SEEDS as usize);
+        assert!(
+            s.failed.is_empty(),
+            "{domain}-{observability}: {:?}",
+            s.failed
+        );
+        assert_eq!(trace.n, SEEDS as usize);
+        let success = s.success.unwrap().mean;
+        assert!((0.0..=1.0).contains(&success), "success {success}");
+        assert!(s.cost.unwrap().mean.is_finite());
+        let diverged = scored.seeds.iter().filter(|s| s.diverged).count();
+        assert_eq!(s.diverged, diverged);
+    }
+}
+
+#[test]
+fn random_ekf_shrinks_cartpole_full_parameter_variance_below_the_prior() {
+    let registry = Registry::builtin();
+    let e = experiment(
+        &registry,
+        "cartpole",
+        "full",
+        "sysid",
+        &["random+ekf"],
+        SEEDS,
+    );
+    let prior = &e.cell.plant.spec().prior;
+    let prior_trace = Belief::from_prior(prior, 4).theta_trace();
+    assert_eq!(prior_trace, 2.0);
+    let results = run(&e, &registry, &RunOptions::default()).unwrap();
+    let trace = results.solvers[0]
+        .outcome
+        .as_ref()
+        .unwrap()
+        .summary
+        .theta_trace
+        .unwrap();
+    println!(
+        "cartpole-full tr(Σθθ): {} ± {}",
+        trace.mean,
+        trace.se.unwrap()
+    );
+    assert!(trace.mean < prior_trace, "{trace:?}");
+}
+
+/// Checks every belief of a rollout: finite, exactly symmetric, with a Cholesky factor.
+#[derive(Default)]
+struct CovarianceChecker {
+    steps: usize,
+    largest_state: f64,
+}
+
+impl RolloutObserver for CovarianceChecker {
+    fn on_step(&mut self, record: &StepRecord, belief: &Belief, _plan: &Plan) {
+        let cov = &belief.cov;
+        assert!(belief.is_finite(), "step {}: non-finite belief", record.t);
+        assert!(record.state.iter().all(|v| v.is_finite()));
+        assert_eq!(
+            cov,
+            &cov.transpose(),
+            "step {}: Σ is not symmetric",
+            record.t
+        );
+        assert!(
+            cov.clone().cholesky().is_some(),
+            "step {}: Σ is not positive definite",
+            record.t
+        );
+        self.steps += 1;
+        self.largest_state = record
+            .state
+            .iter()
+            .fold(self.largest_state, |m, v| m.max(v.abs()));
+    }
+}
+
+#[test]
+fn ekf_covariance_stays_symmetric_positive_definite_at_every_step() {
+    let registry = Registry::builtin();
+    let solver = registry.get("random+ekf").unwrap();
+    let mut diverged_everywhere = 0;
+    for (domain, observability) in PLANTS {
+        let e = experiment(
+            &registry,
+            domain,
+            observability,
+            "sysid",
+            &["random+ekf"],
+            SEEDS,
+        );
+        let mut diverged = 0;
+        for seed in 0..SEEDS {
+            let mut checker = CovarianceChecker::default();
+            let r = rollout(&e.cell, solver, Seed(seed), &mut checker).unwrap();
+            assert_eq!(r.failure, None, "{domain}-{observability} seed {seed}");
+            assert_eq!(checker.steps, e.cell.steps);
+            diverged += usize::from(checker.largest_state > DIVERGENCE_THRESHOLD);
+        }
+        println!("{domain}-{observability}: {diverged} diverged seeds checked");
+        diverged_everywhere += diverged;
+    }
+    // The check must have covered diverged seeds too (SPEC §1: about one aircraft seed in five).
+    assert!(diverged_everywhere > 0);
+}
