@@ -3,8 +3,8 @@
 
 mod common;
 
-use common::experiment;
-use harness::solvers::{Belief, Plan, PlanError, PlanReport, Planner, Termination};
+use common::{experiment, plan};
+use harness::solvers::{Belief, Plan, PlanError, Planner, Termination};
 use harness::{
     Experiment, ExperimentResults, NoObserver, Registry, RunOptions, Seed, SolverEntry,
     registry::ekf, rollout, run,
@@ -17,14 +17,7 @@ struct Zero(usize);
 
 impl Planner for Zero {
     fn plan(&mut self, _: &Belief, _: usize, _: &mut dyn RngCore) -> Result<Plan, PlanError> {
-        Ok(Plan {
-            action: DVector::zeros(self.0),
-            report: PlanReport {
-                termination: Termination::NotIterative,
-                iterations: 0,
-                predicted: None,
-            },
-        })
+        Ok(plan(DVector::zeros(self.0), Termination::NotIterative, 0))
     }
 }
 

@@ -4,9 +4,9 @@
 
 mod common;
 
-use common::experiment_toml;
+use common::{experiment_toml, plan};
 use harness::domains::Bounds;
-use harness::solvers::{Belief, Plan, PlanError, PlanReport, Planner, Termination};
+use harness::solvers::{Belief, Plan, PlanError, Planner, Termination};
 use harness::{Experiment, NotApplicable, Registry, RunOptions, registry, report, run};
 use rand::RngCore;
 
@@ -22,14 +22,7 @@ impl Planner for BangBang {
         } else {
             self.bounds.lower.clone()
         };
-        Ok(Plan {
-            action,
-            report: PlanReport {
-                termination: Termination::Converged,
-                iterations: 1,
-                predicted: None,
-            },
-        })
+        Ok(plan(action, Termination::Converged, 1))
     }
 }
 

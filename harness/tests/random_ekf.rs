@@ -6,23 +6,30 @@ mod common;
 use common::{PLANTS, experiment};
 use harness::solvers::{Belief, Plan};
 use harness::{
-    DIVERGENCE_THRESHOLD, Registry, RolloutObserver, RunOptions, Seed, StepRecord, rollout, run,
+    DIVERGENCE_THRESHOLD, Experiment, Registry, RolloutObserver, RunOptions, Seed, StepRecord,
+    rollout, run,
 };
 
 const SEEDS: u32 = 150;
 
+/// Random + EKF over 150 seeds of one plant.
+fn random_ekf(registry: &Registry, domain: &str, observability: &str, task: &str) -> Experiment {
+    experiment(
+        registry,
+        domain,
+        observability,
+        task,
+        &["random+ekf"],
+        SEEDS,
+    )
+}
+
 #[test]
 fn random_ekf_runs_150_seeds_on_every_plant_without_failure() {
     let registry = Registry::builtin();
+    let mut failed = Vec::new();
     for (domain, observability) in PLANTS {
-        let e = experiment(
-            &registry,
-            domain,
-            observability,
-            "miac",
-            &["random+ekf"],
-            SEEDS,
-        );
+        let e = random_ekf(&registry, domain, observability, "miac");
         let results = run(&e, &registry, &RunOptions::default()).unwrap();
         let scored = results.solvers[0].outcome.as_ref().unwrap();
         let s = &scored.summary;
@@ -35,31 +42,27 @@ fn random_ekf_runs_150_seeds_on_every_plant_without_failure() {
             s.diverged
         );
         assert_eq!(s.seeds, SEEDS as usize);
-        assert!(
-            s.failed.is_empty(),
-            "{domain}-{observability}: {:?}",
-            s.failed
-        );
-        assert_eq!(trace.n, SEEDS as usize);
+        assert_eq!(trace.n, SEEDS as usize - s.failed.len());
         let success = s.success.unwrap().mean;
         assert!((0.0..=1.0).contains(&success), "success {success}");
         assert!(s.cost.unwrap().mean.is_finite());
-        let diverged = scored.seeds.iter().filter(|s| s.diverged).count();
-        assert_eq!(s.diverged, diverged);
+        assert_eq!(
+            s.diverged,
+            scored.seeds.iter().filter(|s| s.diverged).count()
+        );
+        failed.extend(
+            s.failed
+                .iter()
+                .map(|(seed, f)| format!("{domain}-{observability} seed {seed}: {f}")),
+        );
     }
+    assert!(failed.is_empty(), "failed seeds:\n{}", failed.join("\n"));
 }
 
 #[test]
 fn random_ekf_shrinks_cartpole_full_parameter_variance_below_the_prior() {
     let registry = Registry::builtin();
-    let e = experiment(
-        &registry,
-        "cartpole",
-        "full",
-        "sysid",
-        &["random+ekf"],
-        SEEDS,
-    );
+    let e = random_ekf(&registry, "cartpole", "full", "sysid");
     let prior = &e.cell.plant.spec().prior;
     let prior_trace = Belief::from_prior(prior, 4).theta_trace();
     assert_eq!(prior_trace, 2.0);
@@ -115,21 +118,17 @@ fn ekf_covariance_stays_symmetric_positive_definite_at_every_step() {
     let registry = Registry::builtin();
     let solver = registry.get("random+ekf").unwrap();
     let mut diverged_everywhere = 0;
+    let mut failed = Vec::new();
     for (domain, observability) in PLANTS {
-        let e = experiment(
-            &registry,
-            domain,
-            observability,
-            "sysid",
-            &["random+ekf"],
-            SEEDS,
-        );
+        let e = random_ekf(&registry, domain, observability, "sysid");
         let mut diverged = 0;
         for seed in 0..SEEDS {
             let mut checker = CovarianceChecker::default();
             let r = rollout(&e.cell, solver, Seed(seed), &mut checker).unwrap();
-            assert_eq!(r.failure, None, "{domain}-{observability} seed {seed}");
-            assert_eq!(checker.steps, e.cell.steps);
+            match r.failure {
+                Some(f) => failed.push(format!("{domain}-{observability} seed {seed}: {f}")),
+                None => assert_eq!(checker.steps, e.cell.steps),
+            }
             diverged += usize::from(checker.largest_state > DIVERGENCE_THRESHOLD);
         }
         println!("{domain}-{observability}: {diverged} diverged seeds checked");
@@ -137,4 +136,5 @@ fn ekf_covariance_stays_symmetric_positive_definite_at_every_step() {
     }
     // The check must have covered diverged seeds too (SPEC §1: about one aircraft seed in five).
     assert!(diverged_everywhere > 0);
+    assert!(failed.is_empty(), "failed seeds:\n{}", failed.join("\n"));
 }

@@ -3,12 +3,9 @@
 
 mod common;
 
-use common::experiment_toml;
-use harness::solvers::{Belief, Plan, PlanError, PlanReport, Planner, Termination};
-use harness::{
-    Experiment, FailureKind, NoObserver, Registry, RunOptions, Seed, SeedOutcome, registry,
-    rollout, run,
-};
+use common::{experiment_toml, plan, rollout_of};
+use harness::solvers::{Belief, Plan, PlanError, Planner, Termination};
+use harness::{Experiment, FailureKind, Registry, RunOptions, SeedOutcome, registry, run};
 use nalgebra::DVector;
 use rand::RngCore;
 
@@ -25,14 +22,11 @@ impl Planner for Misbehaves {
         } else {
             self.then.clone()?
         };
-        Ok(Plan {
-            action: DVector::from_element(1, value),
-            report: PlanReport {
-                termination: Termination::NotIterative,
-                iterations: 0,
-                predicted: None,
-            },
-        })
+        Ok(plan(
+            DVector::from_element(1, value),
+            Termination::NotIterative,
+            0,
+        ))
     }
 }
 
@@ -68,13 +62,7 @@ fn cartpole(extra: &str, solvers: &[&str]) -> Experiment {
 #[test]
 fn an_action_outside_the_bounds_fails_the_seed_and_keeps_its_earlier_steps() {
     let e = cartpole("", &["out-of-bounds"]);
-    let r = rollout(
-        &e.cell,
-        registry().get("out-of-bounds").unwrap(),
-        Seed(0),
-        &mut NoObserver,
-    )
-    .unwrap();
+    let r = rollout_of(&e, &registry(), "out-of-bounds", 0);
     let failure = r.failure.unwrap();
     assert_eq!(failure.step, 5);
     assert_eq!(
@@ -107,13 +95,7 @@ fn a_planner_error_fails_only_its_seeds_and_the_run_goes_on() {
 fn a_parameter_jump_changes_the_true_theta_from_its_step_on() {
     let jump = "\n[plant]\nw_theta = [1e-3]\n[[plant.parameter_jumps]]\nstep = 20\ndelta = [1.0]\n";
     let e = cartpole(jump, &["random+ekf"]);
-    let r = rollout(
-        &e.cell,
-        registry().get("random+ekf").unwrap(),
-        Seed(2),
-        &mut NoObserver,
-    )
-    .unwrap();
+    let r = rollout_of(&e, &registry(), "random+ekf", 2);
     assert_eq!(r.failure, None);
     let theta0 = r.initial_theta[0];
     // steps[t] holds the truth at time t + 1.

@@ -4,7 +4,9 @@
 
 use std::path::PathBuf;
 
-use harness::{Experiment, Registry};
+use harness::solvers::{Plan, PlanReport, Termination};
+use harness::{Experiment, NoObserver, Registry, Rollout, Seed, rollout};
+use nalgebra::DVector;
 
 /// `(domain, observability)` of every plant.
 pub const PLANTS: [(&str, &str); 5] = [
@@ -72,4 +74,27 @@ pub fn scratch_dir(name: &str) -> PathBuf {
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     dir
+}
+
+/// A plan without a predicted horizon, as the test planners make them.
+pub fn plan(action: DVector<f64>, termination: Termination, iterations: usize) -> Plan {
+    Plan {
+        action,
+        report: PlanReport {
+            termination,
+            iterations,
+            predicted: None,
+        },
+    }
+}
+
+/// One rollout of `solver` on `seed`, recording nothing.
+pub fn rollout_of(e: &Experiment, registry: &Registry, solver: &str, seed: u32) -> Rollout {
+    rollout(
+        &e.cell,
+        registry.get(solver).unwrap(),
+        Seed(seed),
+        &mut NoObserver,
+    )
+    .unwrap()
 }
