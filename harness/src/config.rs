@@ -231,8 +231,7 @@ fn check_solvers(solvers: &[String], registry: &Registry) -> Result<(), ConfigEr
     Ok(())
 }
 
-/// A diagonal override: the right length, and entries finite and at least `min` (strictly above
-/// it when `strict`).
+/// A diagonal noise override: the plant's length, entries finite and ≥ 0 (> 0 when `strict`).
 fn diagonal(
     field: &str,
     values: &[f64],

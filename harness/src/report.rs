@@ -387,4 +387,11 @@ mod tests {
         assert_eq!(significant(-2.5e7), "-2.500e7");
         assert_eq!(significant(0.0), "0");
     }
+
+    #[test]
+    fn non_finite_numbers_are_written_as_json_null() {
+        let json = to_json(&[f64::NAN, f64::NEG_INFINITY, 1.5]).unwrap();
+        let back: Vec<Option<f64>> = serde_json::from_str(&json).unwrap();
+        assert_eq!(back, [None, None, Some(1.5)]);
+    }
 }
