@@ -5,7 +5,10 @@
 use std::sync::Arc;
 
 use domains::{Plant, UnknownName};
-use solvers::{Belief, BilqrSettings, Cost, Ekf, Estimator, MpcSettings, Planner, RandomPlanner};
+use solvers::{
+    Belief, Bilqr, BilqrSettings, Cost, Ekf, Estimator, Mpc, MpcSettings, Planner, RandomPlanner,
+    Regression,
+};
 use thiserror::Error;
 
 /// The experiment's settings of the iterative planners.
@@ -71,7 +74,12 @@ pub struct Registry {
 impl Registry {
     /// The solvers of miac-bench.
     pub fn builtin() -> Self {
-        Self::default().with("random+ekf", random, ekf)
+        Self::default()
+            .with("bilqr", bilqr, ekf)
+            .with("random+ekf", random, ekf)
+            .with("regression", random, regression)
+            .with("mpc+ekf", mpc, ekf)
+            .with("mpc+regression", mpc, regression)
     }
 
     /// Adds `name`, replacing an earlier solver of that name.
@@ -125,4 +133,30 @@ pub fn ekf(context: &SolverContext<'_>) -> Result<Box<dyn Estimator>, NotApplica
         Arc::clone(context.plant),
         context.prior.clone(),
     )))
+}
+
+/// Belief-space iLQR on the task's cost (SPEC §4 "BiLQR").
+pub fn bilqr(context: &SolverContext<'_>) -> Result<Box<dyn Planner>, NotApplicable> {
+    Ok(Box::new(Bilqr::new(
+        Arc::clone(context.plant),
+        context.cost.clone(),
+        context.settings.bilqr.clone(),
+    )))
+}
+
+/// Certainty-equivalent MPC on the mean (SPEC §4 "MPC").
+pub fn mpc(context: &SolverContext<'_>) -> Result<Box<dyn Planner>, NotApplicable> {
+    Ok(Box::new(Mpc::new(
+        Arc::clone(context.plant),
+        context.cost.clone(),
+        context.settings.mpc.clone(),
+    )))
+}
+
+/// Bayesian regression of θ from observed transitions (SPEC §4 "Regression"); full observation
+/// only.
+pub fn regression(context: &SolverContext<'_>) -> Result<Box<dyn Estimator>, NotApplicable> {
+    Regression::new(Arc::clone(context.plant), context.prior.clone())
+        .map(|r| Box::new(r) as Box<dyn Estimator>)
+        .map_err(|e| NotApplicable(e.to_string()))
 }

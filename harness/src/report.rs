@@ -81,6 +81,7 @@ struct SeedRow<'a> {
     success: Option<f64>,
     max_abs_state: f64,
     diverged: bool,
+    covariance_repairs: usize,
     mean_iterations: Option<f64>,
     /// `name:count` pairs separated by spaces, e.g. `converged:28 max-iterations:2`.
     terminations: String,
@@ -105,6 +106,7 @@ impl<'a> SeedRow<'a> {
             success: metrics.and_then(|m| m.success),
             max_abs_state: score.max_abs_state,
             diverged: score.diverged,
+            covariance_repairs: score.covariance_repairs,
             mean_iterations: score.mean_iterations,
             terminations: score
                 .terminations
@@ -260,7 +262,7 @@ pub fn summary_markdown(experiment: &Experiment, results: &ExperimentResults) ->
     if miac {
         columns.extend(["cost", "success"]);
     }
-    columns.extend(["failed", "diverged"]);
+    columns.extend(["failed", "diverged", "repaired"]);
     table_header(&mut out, &columns);
     for solver in &results.solvers {
         let mut cells = vec![solver.solver.clone()];
@@ -271,7 +273,11 @@ pub fn summary_markdown(experiment: &Experiment, results: &ExperimentResults) ->
                 if miac {
                     cells.extend([mean_se(s.cost), mean_se(s.success)]);
                 }
-                cells.extend([s.failed.len().to_string(), s.diverged.to_string()]);
+                cells.extend([
+                    s.failed.len().to_string(),
+                    s.diverged.to_string(),
+                    s.repaired.to_string(),
+                ]);
             }
             Err(_) => cells.resize(columns.len(), "–".to_owned()),
         }

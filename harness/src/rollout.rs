@@ -113,6 +113,8 @@ pub struct Rollout {
     pub max_abs_state: f64,
     pub failure: Option<Failure>,
     pub final_belief: Belief,
+    /// Updates where the estimator repaired a covariance left indefinite by rounding.
+    pub covariance_repairs: usize,
     /// Wall time spent in `Planner::plan`; never part of the results.
     pub planning_time: Duration,
 }
@@ -160,6 +162,7 @@ pub fn rollout(
         steps: Vec::with_capacity(cell.steps),
         failure: None,
         final_belief: prior,
+        covariance_repairs: 0,
         planning_time: Duration::ZERO,
     };
     let mut episode = Episode {
@@ -171,6 +174,7 @@ pub fn rollout(
     };
     rollout.failure = episode.run(&mut rollout).err();
     rollout.final_belief = estimator.belief().clone();
+    rollout.covariance_repairs = estimator.covariance_repairs();
     Ok(rollout)
 }
 

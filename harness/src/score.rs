@@ -39,6 +39,7 @@ pub struct SeedScore {
     pub steps_completed: usize,
     pub max_abs_state: f64,
     pub diverged: bool,
+    pub covariance_repairs: usize,
     pub terminations: BTreeMap<Termination, usize>,
     /// Mean planner iterations per step; `None` if no step was done.
     pub mean_iterations: Option<f64>,
@@ -61,6 +62,7 @@ pub fn score_rollout(cell: &Cell, rollout: &Rollout) -> SeedScore {
         steps_completed: steps.len(),
         max_abs_state: rollout.max_abs_state,
         diverged: rollout.max_abs_state > DIVERGENCE_THRESHOLD,
+        covariance_repairs: rollout.covariance_repairs,
         terminations,
         mean_iterations,
         outcome,
@@ -139,6 +141,8 @@ pub struct SolverSummary {
     pub failed: Vec<(Seed, Failure)>,
     /// Seeds (failed or not) whose true state passed [`DIVERGENCE_THRESHOLD`].
     pub diverged: usize,
+    /// Seeds where the estimator had to repair its covariance at least once.
+    pub repaired: usize,
     pub theta_trace: Option<MeanSe>,
     pub log_density: Option<MeanSe>,
     pub cost: Option<MeanSe>,
@@ -174,6 +178,7 @@ impl SolverSummary {
                 })
                 .collect(),
             diverged: scores.iter().filter(|s| s.diverged).count(),
+            repaired: scores.iter().filter(|s| s.covariance_repairs > 0).count(),
             theta_trace: over(|_, m| Some(m.theta_trace)),
             log_density: over(|_, m| Some(m.log_density)),
             cost: over(|_, m| m.cost),

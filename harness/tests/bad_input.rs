@@ -90,7 +90,11 @@ fn unknown_solver_lists_the_known_ones() {
     assert_refused(
         "unknown-solver",
         &text,
-        &["solvers", "\"magic\"", "known: random+ekf"],
+        &[
+            "solvers",
+            "\"magic\"",
+            "known: bilqr, random+ekf, regression, mpc+ekf, mpc+regression",
+        ],
     );
 }
 

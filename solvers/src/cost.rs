@@ -41,16 +41,27 @@ pub struct CostError {
 impl Cost {
     /// Checks sizes against the plant and that every weight is finite and non-negative.
     pub fn validate(&self, nx: usize, na: usize) -> Result<(), CostError> {
-        let check = |field: &'static str, v: &DVector<f64>, len: usize| -> Result<(), CostError> {
-            if v.len() != len {
-                return Err(CostError {
+        let check_len = |field: &'static str, v: &DVector<f64>, len: usize| {
+            if v.len() == len {
+                Ok(())
+            } else {
+                Err(CostError {
                     field,
                     problem: format!("has {} entries, the plant needs {len}", v.len()),
-                });
+                })
             }
+        };
+        let check = |field: &'static str, v: &DVector<f64>, len: usize| {
+            check_len(field, v, len)?;
             check_weights(field, v.iter().copied())
         };
-        check("goal", &self.goal, nx)?;
+        check_len("goal", &self.goal, nx)?;
+        if let Some(v) = self.goal.iter().find(|v| !v.is_finite()) {
+            return Err(CostError {
+                field: "goal",
+                problem: format!("{v} is not finite"),
+            });
+        }
         check("q", &self.state_weight, nx)?;
         check("r", &self.input_weight, na)?;
         check("q_terminal", &self.terminal_weight, nx)?;

@@ -33,6 +33,12 @@ pub trait Estimator: Send {
         action: &DVector<f64>,
         observation: &DVector<f64>,
     ) -> Result<(), EstimatorError>;
+
+    /// How many updates had to repair a covariance that rounding left indefinite (see
+    /// [`repair_positive_definite`]); reported beside the metrics, never hidden.
+    fn covariance_repairs(&self) -> usize {
+        0
+    }
 }
 
 /// Preallocated buffers for one EKF step on a plant's joint state; no method allocates.
@@ -209,6 +215,7 @@ pub struct Ekf {
     belief: Belief,
     step: CovarianceStep,
     predicted_obs: DVector<f64>,
+    repairs: usize,
 }
 
 impl Ekf {
@@ -220,6 +227,7 @@ impl Ekf {
             belief: prior,
             step,
             predicted_obs: DVector::zeros(ny),
+            repairs: 0,
         }
     }
 }
@@ -239,6 +247,12 @@ impl Estimator for Ekf {
         self.step
             .predict_mean(plant, self.belief.mean.as_slice(), action.as_slice());
         self.step.predict_cov(&self.belief.cov);
+        if self.step.predicted_cov.clone().cholesky().is_none() {
+            if !repair_positive_definite(&mut self.step.predicted_cov) {
+                return Err(EstimatorError::CovarianceNotPositiveDefinite);
+            }
+            self.repairs += 1;
+        }
         self.step.update_cov(plant)?;
         plant.observe(
             &self.step.predicted_mean.as_slice()[..nx],
@@ -254,8 +268,74 @@ impl Estimator for Ekf {
             return Err(EstimatorError::NonFinite);
         }
         if self.belief.cov.clone().cholesky().is_none() {
-            return Err(EstimatorError::CovarianceNotPositiveDefinite);
+            if !repair_positive_definite(&mut self.belief.cov) {
+                return Err(EstimatorError::CovarianceNotPositiveDefinite);
+            }
+            self.repairs += 1;
         }
         Ok(())
+    }
+
+    fn covariance_repairs(&self) -> usize {
+        self.repairs
+    }
+}
+
+/// Smallest eigenvalue a repaired correlation matrix keeps, relative to its unit diagonal.
+const REPAIR_FLOOR: f64 = 1e-10;
+
+/// Makes a symmetric matrix with a positive, finite diagonal positive definite again by raising
+/// the eigenvalues of its correlation matrix `D^-½ Σ D^-½` to [`REPAIR_FLOOR`]; returns false if
+/// the diagonal rules that out.
+///
+/// Only seeds whose states have grown by many orders of magnitude need it (SPEC §1 keeps those in
+/// the benchmark): there the posterior correlations come within rounding of ±1 and the Joseph
+/// update, exact in real arithmetic, leaves Σ indefinite in the last bits. Healthy seeds never
+/// reach this code, so their numbers are untouched.
+pub fn repair_positive_definite(cov: &mut DMatrix<f64>) -> bool {
+    let scale = cov.diagonal().map(f64::sqrt);
+    if !scale.iter().all(|s| s.is_finite() && *s > 0.0) {
+        return false;
+    }
+    let n = cov.nrows();
+    let correlation = DMatrix::from_fn(n, n, |i, j| cov[(i, j)] / (scale[i] * scale[j]));
+    let eigen = correlation.symmetric_eigen();
+    let floored = eigen.eigenvalues.map(|v| v.max(REPAIR_FLOOR));
+    let repaired =
+        &eigen.eigenvectors * DMatrix::from_diagonal(&floored) * eigen.eigenvectors.transpose();
+    for j in 0..n {
+        for i in 0..n {
+            cov[(i, j)] = repaired[(i, j)] * scale[i] * scale[j];
+        }
+    }
+    symmetrise(cov);
+    cov.iter().all(|v| v.is_finite()) && cov.clone().cholesky().is_some()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn repair_makes_a_rounding_indefinite_covariance_positive_definite_and_keeps_its_scale() {
+        // Two states correlated to within rounding of 1, scaled far apart, with the last bits
+        // pushed negative: the shape an exploding state leaves in the Joseph update.
+        let (big, small) = (1e8_f64, 1e-6_f64);
+        let mut cov =
+            DMatrix::from_row_slice(2, 2, &[big * big, big * small, big * small, small * small]);
+        cov[(1, 1)] *= 1.0 - 1e-15;
+        assert!(cov.clone().cholesky().is_none());
+        let before = cov.clone();
+        assert!(repair_positive_definite(&mut cov));
+        assert!(cov.clone().cholesky().is_some());
+        for (r, b) in cov.iter().zip(before.iter()) {
+            assert!((r - b).abs() <= 1e-9 * b.abs(), "{r} vs {b}");
+        }
+    }
+
+    #[test]
+    fn repair_refuses_a_covariance_without_a_positive_diagonal() {
+        let mut cov = DMatrix::from_row_slice(2, 2, &[1.0, 0.0, 0.0, -1.0]);
+        assert!(!repair_positive_definite(&mut cov));
     }
 }
