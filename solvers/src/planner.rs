@@ -23,6 +23,9 @@ pub enum Termination {
     RegularisationExhausted,
     /// The inner QP solver failed; the plan is the best feasible one found before.
     QpFailed,
+    /// The predicted belief leaves the finite range over the horizon even with zero inputs (a
+    /// state far out on an unstable branch); the input is zero, clamped into the bounds.
+    NonFiniteNominal,
     /// The planner does not iterate (e.g. random inputs).
     NotIterative,
 }

@@ -148,7 +148,9 @@ impl Bilqr {
 
     /// Optimises the plan from belief vector `b0`; returns the termination and iterations.
     pub fn optimise(&mut self, b0: &DVector<f64>) -> Result<(Termination, usize), PlanError> {
-        self.prepare_nominal(b0)?;
+        if !self.prepare_nominal(b0) {
+            return Ok((Termination::NonFiniteNominal, 0));
+        }
         self.cost_history.clear();
         self.cost_history.push(self.nominal.cost);
         let mut mu = 0.0_f64;
@@ -192,8 +194,9 @@ impl Bilqr {
         Ok((termination, iterations))
     }
 
-    /// Shifts the previous plan by one step (or starts from zero inputs), then rolls it out.
-    fn prepare_nominal(&mut self, b0: &DVector<f64>) -> Result<(), PlanError> {
+    /// Shifts the previous plan by one step (or starts from zero inputs), then rolls it out;
+    /// false if not even zero inputs give a finite nominal.
+    fn prepare_nominal(&mut self, b0: &DVector<f64>) -> bool {
         let actions = &mut self.nominal.actions;
         if self.has_warm_start {
             actions.rotate_left(1);
@@ -210,20 +213,14 @@ impl Bilqr {
         }
         self.nominal.beliefs[0].copy_from(b0);
         if self.rollout_nominal() {
-            return Ok(());
+            return true;
         }
         // A warm start that leads to a non-finite belief is dropped for zero inputs.
         for a in self.nominal.actions.iter_mut() {
             a.fill(0.0);
             self.bounds.clamp(a);
         }
-        if self.rollout_nominal() {
-            Ok(())
-        } else {
-            Err(PlanError::NonFinite(
-                "the nominal belief trajectory is not finite".into(),
-            ))
-        }
+        self.rollout_nominal()
     }
 
     fn rollout_nominal(&mut self) -> bool {
