@@ -6,6 +6,7 @@
 pub use {domains, solvers};
 
 pub mod config;
+pub mod record;
 pub mod registry;
 pub mod report;
 pub mod rollout;
@@ -14,6 +15,7 @@ pub mod score;
 pub mod streams;
 
 pub use config::{ConfigError, Experiment, Task};
+pub use record::{RecordOptions, Recorder, RecordingReport, SeedList};
 pub use registry::{NotApplicable, PlannerSettings, Registry, Solver, SolverContext, SolverEntry};
 pub use rollout::{
     Cell, Failure, FailureKind, NoObserver, ParameterJump, Rollout, RolloutObserver, StepRecord,

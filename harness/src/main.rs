@@ -1,5 +1,5 @@
-//! `miac`: runs an experiment file and writes its results (SPEC §5). Every error is one line on
-//! stderr, `error: …`, with exit code 2.
+//! `miac`: runs an experiment file and writes its results (SPEC §5), optionally with Rerun
+//! recordings. Every error is one line on stderr, `error: …`, with exit code 2.
 
 use std::io::IsTerminal;
 use std::path::PathBuf;
@@ -7,6 +7,7 @@ use std::process::ExitCode;
 
 use clap::error::ErrorKind;
 use clap::{Parser, Subcommand};
+use harness::record::{self, RecordOptions, SeedList};
 use harness::{ConfigError, Experiment, Registry, RunError, RunOptions, report};
 use thiserror::Error;
 
@@ -36,6 +37,17 @@ enum Command {
         /// Threads of a local rayon pool [default: one per core].
         #[arg(long, value_parser = clap::value_parser!(u16).range(1..))]
         threads: Option<u16>,
+        /// Streams each seed's rollouts to DIR/<name>-seed-<k>.rrd (Rerun recordings).
+        #[arg(long, value_name = "DIR")]
+        record: Option<PathBuf>,
+        /// Records only these seeds, e.g. 0,1,5 or 0-3 [default: every seed].
+        #[arg(long, value_name = "LIST", requires = "record")]
+        record_seeds: Option<SeedList>,
+    },
+    /// Prints the command that opens a recording in the Rerun viewer.
+    View {
+        /// A recording written by `miac run --record`.
+        file: PathBuf,
     },
 }
 
@@ -52,6 +64,8 @@ enum CliError {
     Run(#[from] RunError),
     #[error(transparent)]
     Write(#[from] report::WriteError),
+    #[error("{path}: {problem}")]
+    View { path: PathBuf, problem: String },
 }
 
 fn main() -> ExitCode {
@@ -93,12 +107,27 @@ fn main() -> ExitCode {
 }
 
 fn execute(command: Command) -> Result<(), CliError> {
-    let Command::Run {
-        experiment: path,
-        out,
-        seeds,
-        threads,
-    } = command;
+    match command {
+        Command::Run {
+            experiment,
+            out,
+            seeds,
+            threads,
+            record,
+            record_seeds,
+        } => run(experiment, out, seeds, threads, record, record_seeds),
+        Command::View { file } => view(&file),
+    }
+}
+
+fn run(
+    path: PathBuf,
+    out: Option<PathBuf>,
+    seeds: Option<u32>,
+    threads: Option<u16>,
+    record: Option<PathBuf>,
+    record_seeds: Option<SeedList>,
+) -> Result<(), CliError> {
     let text = std::fs::read_to_string(&path).map_err(|source| CliError::Read {
         path: path.clone(),
         source,
@@ -115,6 +144,11 @@ fn execute(command: Command) -> Result<(), CliError> {
     let options = RunOptions {
         threads: threads.map(usize::from),
         progress: std::io::stderr().is_terminal(),
+        record: record.map(|dir| RecordOptions {
+            dir,
+            seeds: record_seeds,
+            experiment_text: text,
+        }),
     };
     let results = harness::run(&experiment, &registry, &options)?;
     let out = out.unwrap_or_else(|| PathBuf::from("results").join(&experiment.name));
@@ -122,5 +156,42 @@ fn execute(command: Command) -> Result<(), CliError> {
     println!("{}", report::summary_markdown(&experiment, &results));
     println!("{}", report::timing_markdown(&results));
     println!("Results in {}/", out.display());
+    if let (Some(recording), Some(options)) = (&results.recording, &options.record) {
+        println!(
+            "{} recordings in {}/; open one with `miac view FILE`",
+            recording.files.len(),
+            options.dir.display()
+        );
+    }
+    Ok(())
+}
+
+/// Prints `rerun FILE`, quoted for a POSIX shell; says how to get the viewer if it is missing.
+fn view(file: &std::path::Path) -> Result<(), CliError> {
+    if !file.is_file() {
+        return Err(CliError::View {
+            path: file.to_owned(),
+            problem: "no such file".into(),
+        });
+    }
+    if let Err(problem) = record::has_footer(file) {
+        eprintln!("warning: {}: {problem}", file.display());
+    }
+    let path = file.display().to_string();
+    let plain = |c: char| c.is_ascii_alphanumeric() || "/._-+,:=@".contains(c);
+    let quoted = if path.chars().all(plain) {
+        path
+    } else {
+        format!("'{}'", path.replace('\'', r"'\''"))
+    };
+    println!("rerun {quoted}");
+    let on_path = std::env::var_os("PATH")
+        .is_some_and(|paths| std::env::split_paths(&paths).any(|dir| dir.join("rerun").is_file()));
+    if !on_path {
+        eprintln!(
+            "the viewer is not on PATH; install it with `pip install rerun-sdk=={}`",
+            record::VIEWER_VERSION
+        );
+    }
     Ok(())
 }

@@ -1,5 +1,6 @@
 //! Runs an experiment: every (solver, seed) rollout of its cell, in parallel with rayon, collected
-//! in (solver, seed) order so that the results never depend on the thread count (SPEC §5).
+//! in (solver, seed) order so that the results never depend on the thread count (SPEC §5). The
+//! solvers of a seed run side by side, so a seed's recording is open only while they run.
 
 use std::time::{Duration, Instant};
 
@@ -8,8 +9,9 @@ use rayon::prelude::*;
 use thiserror::Error;
 
 use crate::config::Experiment;
+use crate::record::{RecordOptions, Recorder, RecordingReport};
 use crate::registry::{NotApplicable, Registry};
-use crate::rollout::{NoObserver, rollout};
+use crate::rollout::{NoObserver, RolloutObserver, rollout};
 use crate::score::{SeedScore, SolverSummary, score_rollout};
 use crate::streams::Seed;
 
@@ -18,6 +20,8 @@ pub struct RunOptions {
     /// Threads of a local rayon pool; `None` uses rayon's global pool.
     pub threads: Option<usize>,
     pub progress: bool,
+    /// Streams the rollouts of the chosen seeds to Rerun recordings; `None` records nothing.
+    pub record: Option<RecordOptions>,
 }
 
 #[derive(Debug, Error)]
@@ -48,6 +52,8 @@ pub struct ExperimentResults {
     /// In the experiment's order of solvers.
     pub solvers: Vec<SolverResults>,
     pub wall_time: Duration,
+    /// `None` when the run recorded nothing.
+    pub recording: Option<RecordingReport>,
 }
 
 pub fn run(
@@ -61,29 +67,52 @@ pub fn run(
         .map(|name| registry.get(name))
         .collect::<Result<Vec<_>, _>>()?;
     let seeds = experiment.seeds;
-    let jobs: Vec<(usize, Seed)> = (0..entries.len())
-        .flat_map(|solver| (0..seeds).map(move |seed| (solver, Seed(seed))))
-        .collect();
     let progress = if options.progress {
-        ProgressBar::new(jobs.len() as u64).with_style(
+        ProgressBar::new(u64::from(seeds) * entries.len() as u64).with_style(
             ProgressStyle::with_template("{bar:40} {pos}/{len} rollouts, {eta} left")
                 .expect("the template is valid"),
         )
     } else {
         ProgressBar::hidden()
     };
+    let recorder = options.record.as_ref().map(|record| {
+        let progress = progress.clone();
+        Recorder::new(experiment, record, move |warning| {
+            progress.suspend(|| eprintln!("warning: {warning}"))
+        })
+    });
     let started = Instant::now();
-    let run_all = || -> Vec<_> {
-        jobs.par_iter()
-            .map(|(solver, seed)| {
-                let done = rollout(&experiment.cell, entries[*solver], *seed, &mut NoObserver)
-                    .map(|r| (score_rollout(&experiment.cell, &r), r.planning_time));
-                progress.inc(1);
-                done
+    let run_all = || -> Vec<Vec<_>> {
+        (0..seeds)
+            .into_par_iter()
+            .map(|seed| {
+                let seed = Seed(seed);
+                let recording = recorder.as_ref().and_then(|r| r.open(seed));
+                let per_solver = entries
+                    .par_iter()
+                    .map(|entry| {
+                        let mut solver_recorder =
+                            recording.as_ref().map(|r| r.solver(entry.name()));
+                        let observer: &mut dyn RolloutObserver = match &mut solver_recorder {
+                            Some(recorder) => recorder,
+                            None => &mut NoObserver,
+                        };
+                        let done = rollout(&experiment.cell, entry, seed, observer);
+                        if let Some(recorder) = solver_recorder {
+                            recorder.finish(&done);
+                        }
+                        progress.inc(1);
+                        done.map(|r| (score_rollout(&experiment.cell, &r), r.planning_time))
+                    })
+                    .collect::<Vec<_>>();
+                if let Some(recording) = recording {
+                    recording.close();
+                }
+                per_solver
             })
             .collect()
     };
-    let mut outcomes = match options.threads {
+    let outcomes = match options.threads {
         None => run_all(),
         Some(threads) => rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
@@ -93,15 +122,20 @@ pub fn run(
                 message: e.to_string(),
             })?
             .install(run_all),
-    }
-    .into_iter();
+    };
     progress.finish_and_clear();
+    // Seed-major rows to one column per solver, in seed order.
+    let mut by_solver: Vec<Vec<_>> = entries.iter().map(|_| Vec::new()).collect();
+    for per_solver in outcomes {
+        for (column, outcome) in by_solver.iter_mut().zip(per_solver) {
+            column.push(outcome);
+        }
+    }
     let solvers = entries
         .iter()
-        .map(|entry| {
-            // Collect the whole chunk first: collecting into a `Result` stops at the first `Err`.
-            let chunk: Vec<_> = outcomes.by_ref().take(seeds as usize).collect();
-            let per_seed: Result<Vec<_>, NotApplicable> = chunk.into_iter().collect();
+        .zip(by_solver)
+        .map(|(entry, column)| {
+            let per_seed: Result<Vec<_>, NotApplicable> = column.into_iter().collect();
             SolverResults {
                 solver: entry.name().to_owned(),
                 outcome: per_seed.map(|per_seed| {
@@ -118,5 +152,6 @@ pub fn run(
     Ok(ExperimentResults {
         solvers,
         wall_time: started.elapsed(),
+        recording: recorder.map(Recorder::report),
     })
 }
