@@ -223,12 +223,10 @@ fn recording_reads_back_with_the_rollouts_own_numbers() {
     for solver in ["bilqr", "random+ekf"] {
         for (group, names) in [("state", &states), ("theta", &thetas)] {
             for name in names {
-                for series in ["true", "belief"] {
-                    expected.insert(entity(&[solver, group, name, series]));
-                }
-                if solver == "bilqr" {
-                    expected.insert(entity(&[solver, "plan", "predicted", group, name]));
-                }
+                expected.insert(entity(&[solver, group, name]));
+            }
+            if solver == "bilqr" {
+                expected.insert(entity(&[solver, "plan", "predicted", group]));
             }
         }
         for input in ["a0", "a1"] {
@@ -273,20 +271,18 @@ fn recording_reads_back_with_the_rollouts_own_numbers() {
     let times: Vec<i64> = (0..=STEPS as i64).collect();
     let actions: Vec<i64> = (0..STEPS as i64).collect();
     for solver in ["bilqr", "random+ekf"] {
-        for name in &states {
-            for series in ["true", "belief"] {
-                let path = entity(&[solver, "state", name, series]);
-                assert_eq!(steps(&path), times);
-                // Styling is static, once.
-                assert_eq!(recording.statics(&path), 1);
-            }
+        for (group, name) in [("state", &states[0]), ("theta", &thetas[7])] {
+            let path = entity(&[solver, group, name]);
+            assert_eq!(steps(&path), times);
+            // Styling is static, once.
+            assert_eq!(recording.statics(&path), 1);
         }
         assert_eq!(steps(&entity(&[solver, "theta_trace"])), times);
         assert_eq!(steps(&entity(&[solver, "action", "a1"])), actions);
         assert_eq!(steps(&entity(&[solver, "plan", "termination"])), actions);
     }
     assert_eq!(
-        steps(&entity(&["bilqr", "plan", "predicted", "state", "x0"])),
+        steps(&entity(&["bilqr", "plan", "predicted", "state"])),
         actions
     );
 
@@ -302,14 +298,13 @@ fn recording_reads_back_with_the_rollouts_own_numbers() {
     };
     let truth: Vec<f64> = (0..=STEPS).map(|t| bilqr.state_at(t)[2]).collect();
     let series = |parts: &[&str], index| recording.series(&entity(parts), index);
-    assert_eq!(series(&["bilqr", "state", "x2", "true"], 0), truth);
-    assert_eq!(
-        series(&["bilqr", "theta", "theta_b1", "true"], 0)[0],
-        bilqr.initial_theta[5]
-    );
-    // θ_B[1] is parameter 5, joint entry 4 + 5; the belief's series are mean, −2σ, +2σ.
-    let means = series(&["bilqr", "theta", "theta_b1", "belief"], 0);
-    let uppers = series(&["bilqr", "theta", "theta_b1", "belief"], 2);
+    // The series of a state or parameter: the truth, the mean, mean − 2σ, mean + 2σ.
+    assert_eq!(series(&["bilqr", "state", "x2"], 0), truth);
+    let theta = ["bilqr", "theta", "theta_b1"];
+    assert_eq!(series(&theta, 0), vec![bilqr.initial_theta[5]; STEPS + 1]);
+    // θ_B[1] is parameter 5, joint entry 4 + 5.
+    let means = series(&theta, 1);
+    let uppers = series(&theta, 3);
     for t in 1..=STEPS {
         let step = at(t).unwrap();
         assert_eq!(means[t], step.belief_mean[9]);
@@ -346,18 +341,20 @@ fn recording_reads_back_with_the_rollouts_own_numbers() {
         .collect();
     assert_eq!(terminations, expected);
     // A predicted horizon starts at the belief it was planned from, at that step's time.
-    let x0_means = series(&["bilqr", "state", "x0", "belief"], 0);
-    assert_eq!(x0_means[1], bilqr.steps[0].belief_mean[0]);
+    // One strip per state; the plan for x[3] starts at x[3]'s mean.
+    let x3_means = series(&["bilqr", "state", "x3"], 1);
+    assert_eq!(x3_means[1], bilqr.steps[0].belief_mean[3]);
     for (t, row) in recording
-        .temporal(&entity(&["bilqr", "plan", "predicted", "state", "x0"]))
+        .temporal(&entity(&["bilqr", "plan", "predicted", "state"]))
         .iter()
         .enumerate()
     {
-        let first = row.strips[0][0];
-        assert!(row.strips[0].len() > 1);
+        assert_eq!(row.strips.len(), 4);
+        assert!(row.strips[3].len() > 1);
+        let first = row.strips[3][0];
         assert_eq!(
             first,
-            [(t as f64 * 0.1) as f32, x0_means[t] as f32],
+            [(t as f64 * 0.1) as f32, x3_means[t] as f32],
             "step {t}"
         );
     }

@@ -4,10 +4,8 @@
 
 use domains::Domain;
 use nalgebra::DVector;
-use rerun::archetypes::{
-    Boxes2D, LineStrips2D, Scalars, SeriesLines, SeriesPoints, TextDocument, TextLog,
-};
-use rerun::components::{MarkerShape, Radius};
+use rerun::archetypes::{Boxes2D, LineStrips2D, Scalars, SeriesLines, TextDocument, TextLog};
+use rerun::components::Radius;
 use rerun::log::PendingRow;
 use rerun::{AsComponents, EntityPath, EntityPathPart, RecordingStream, TimePoint, Timeline};
 use solvers::{Belief, Plan, PlanReport};
@@ -120,13 +118,6 @@ impl Layout {
     }
 }
 
-/// One scalar of the joint state: its truth, and its belief as three series (mean, mean − 2σ,
-/// mean + 2σ). They share a parent, so the viewer plots them together.
-struct Band {
-    truth: EntityPath,
-    belief: EntityPath,
-}
-
 struct Drawing {
     true_cart: EntityPath,
     true_pole: EntityPath,
@@ -134,18 +125,22 @@ struct Drawing {
     belief_pole: EntityPath,
 }
 
-/// Every entity path of one solver, built once per rollout.
+/// Every entity path of one solver, built once per rollout. Quantities share an entity as series
+/// where they share a plot: every entity costs a chunk per batcher flush, most of the recording's
+/// cost.
 struct Paths {
-    states: Vec<Band>,
-    thetas: Vec<Band>,
+    /// The states, then the parameters; four series each: the truth, the belief mean, mean − 2σ
+    /// and mean + 2σ.
+    joint: Vec<EntityPath>,
     theta_trace: EntityPath,
     log_p: EntityPath,
     /// Three series each: the input and its lower and upper bound.
     inputs: Vec<EntityPath>,
     iterations: EntityPath,
     termination: EntityPath,
-    /// Predicted mean of each joint-state entry, states then parameters.
-    predicted: Vec<EntityPath>,
+    /// Predicted means, one strip per state and one per parameter.
+    predicted_states: EntityPath,
+    predicted_thetas: EntityPath,
     predicted_trace: EntityPath,
     drawing: Option<Drawing>,
     status: EntityPath,
@@ -161,28 +156,11 @@ fn path(root: &str, parts: &[&str]) -> EntityPath {
 impl Paths {
     fn new(solver: &str, layout: &Layout) -> Self {
         let at = |parts: &[&str]| path(solver, parts);
-        let band = |group: &str, name: &str| Band {
-            truth: at(&[group, name, "true"]),
-            belief: at(&[group, name, "belief"]),
-        };
         let labels = &layout.labels;
-        let predicted = |group: &str, names: &[(String, String)]| {
-            names
-                .iter()
-                .map(|(name, _)| at(&["plan", "predicted", group, name]))
-                .collect::<Vec<_>>()
-        };
+        let states = labels.states.iter().map(|(n, _)| at(&["state", n]));
+        let thetas = labels.thetas.iter().map(|(n, _)| at(&["theta", n]));
         Self {
-            states: labels
-                .states
-                .iter()
-                .map(|(n, _)| band("state", n))
-                .collect(),
-            thetas: labels
-                .thetas
-                .iter()
-                .map(|(n, _)| band("theta", n))
-                .collect(),
+            joint: states.chain(thetas).collect(),
             theta_trace: at(&["theta_trace"]),
             log_p: at(&["log_p"]),
             inputs: (0..layout.lower.len())
@@ -190,11 +168,8 @@ impl Paths {
                 .collect(),
             iterations: at(&["plan", "iterations"]),
             termination: at(&["plan", "termination"]),
-            predicted: [
-                predicted("state", &labels.states),
-                predicted("theta", &labels.thetas),
-            ]
-            .concat(),
+            predicted_states: at(&["plan", "predicted", "state"]),
+            predicted_thetas: at(&["plan", "predicted", "theta"]),
             predicted_trace: at(&["plan", "predicted", "theta_trace"]),
             drawing: labels.cartpole.then(|| Drawing {
                 true_cart: at(&["cartpole", "true", "cart"]),
@@ -320,31 +295,19 @@ impl<'s> SolverRecorder<'s> {
         let line = |path: &EntityPath, colour: [u8; 3], name: &str| {
             lines(path, &[(colour, 2.0, name.to_owned())]);
         };
-        let band = |band: &Band, name: &str| {
+        let labels = &self.layout.labels;
+        let names = labels.states.iter().chain(&labels.thetas);
+        for (path, (_, name)) in self.paths.joint.iter().zip(names) {
+            // Rerun 0.36 has no dashed series lines: the truth is told apart by its colour.
             lines(
-                &band.belief,
+                path,
                 &[
+                    (TRUTH, 1.5, format!("{name}: true")),
                     (BELIEF, 2.0, format!("{name}: mean")),
                     (BAND, 1.0, format!("{name}: mean − 2σ")),
                     (BAND, 1.0, format!("{name}: mean + 2σ")),
                 ],
             );
-        };
-        let labels = &self.layout.labels;
-        for (band_paths, (_, name)) in self.paths.states.iter().zip(&labels.states) {
-            band(band_paths, name);
-            line(&band_paths.truth, TRUTH, &format!("{name}: true"));
-        }
-        for (band_paths, (_, name)) in self.paths.thetas.iter().zip(&labels.thetas) {
-            band(band_paths, name);
-            // Rerun 0.36 has no dashed series lines: the true parameters are drawn as crosses
-            // at every step, which reads as a dotted line beside the solid belief.
-            let style = SeriesPoints::new()
-                .with_colors([TRUTH])
-                .with_markers([MarkerShape::Cross])
-                .with_marker_sizes([3.0])
-                .with_names([format!("{name}: true")]);
-            self.log(&band_paths.truth, &fixed, &style);
         }
         line(&self.paths.theta_trace, BELIEF, "tr(Σθθ)");
         line(&self.paths.log_p, BELIEF, "log p(θ̂)");
@@ -380,18 +343,11 @@ impl<'s> SolverRecorder<'s> {
 
     fn log_slice(&self, at: &TimePoint, slice: &Slice<'_>) {
         let scalar = |path: &EntityPath, value: f64| self.log(path, at, &Scalars::single(value));
-        let band = |paths: &Band, truth: f64, index: usize| {
-            let (mean, sd) = (slice.mean[index], slice.variance[index].sqrt());
-            scalar(&paths.truth, truth);
-            let belief = Scalars::new([mean, mean - 2.0 * sd, mean + 2.0 * sd]);
-            self.log(&paths.belief, at, &belief);
-        };
-        let nx = slice.state.len();
-        for (i, paths) in self.paths.states.iter().enumerate() {
-            band(paths, slice.state[i], i);
-        }
-        for (i, paths) in self.paths.thetas.iter().enumerate() {
-            band(paths, slice.theta[i], nx + i);
+        let truth = slice.state.iter().chain(slice.theta);
+        for (j, (path, truth)) in self.paths.joint.iter().zip(truth).enumerate() {
+            let (mean, sd) = (slice.mean[j], slice.variance[j].sqrt());
+            let series = Scalars::new([*truth, mean, mean - 2.0 * sd, mean + 2.0 * sd]);
+            self.log(path, at, &series);
         }
         scalar(&self.paths.theta_trace, slice.trace);
         if let Some(log_p) = slice.log_p {
@@ -431,30 +387,35 @@ impl<'s> SolverRecorder<'s> {
         let Some(predicted) = &report.predicted else {
             return;
         };
+        let labels = &self.layout.labels;
         // Styled with the first plan that has a horizon: planners without one leave no entity.
         if !std::mem::replace(&mut self.predicting, true) {
-            for path in self
-                .paths
-                .predicted
-                .iter()
-                .chain([&self.paths.predicted_trace])
-            {
-                self.log(path, &TimePoint::default(), &strip_style(PLAN, 1.5));
+            let fixed = TimePoint::default();
+            for (path, names) in [
+                (&self.paths.predicted_states, &labels.states),
+                (&self.paths.predicted_thetas, &labels.thetas),
+            ] {
+                let style =
+                    strip_style(PLAN, 1.5).with_labels(names.iter().map(|(_, n)| n.clone()));
+                self.log(path, &fixed, &style);
             }
+            self.log(&self.paths.predicted_trace, &fixed, &strip_style(PLAN, 1.5));
         }
         // x is the time in seconds of each predicted point, so the strips line up with `time`.
-        let seconds = |k: usize| ((t + k) as f64 * self.layout.labels.dt) as f32;
-        let strip = |values: &mut dyn Iterator<Item = f64>| {
-            let points: Vec<[f32; 2]> = values
+        let strip = |values: &mut dyn Iterator<Item = f64>| -> Vec<[f32; 2]> {
+            values
                 .enumerate()
-                .map(|(k, v)| [seconds(k), v as f32])
-                .collect();
-            LineStrips2D::new([points])
+                .map(|(k, v)| [((t + k) as f64 * labels.dt) as f32, v as f32])
+                .collect()
         };
-        for (j, path) in self.paths.predicted.iter().enumerate() {
-            self.log(path, &at, &strip(&mut predicted.means.iter().map(|m| m[j])));
-        }
-        let traces = strip(&mut predicted.theta_traces.iter().copied());
+        let nx = labels.states.len();
+        let entries = |range: std::ops::Range<usize>| {
+            LineStrips2D::new(range.map(|j| strip(&mut predicted.means.iter().map(|m| m[j]))))
+        };
+        let n = nx + labels.thetas.len();
+        self.log(&self.paths.predicted_states, &at, &entries(0..nx));
+        self.log(&self.paths.predicted_thetas, &at, &entries(nx..n));
+        let traces = LineStrips2D::new([strip(&mut predicted.theta_traces.iter().copied())]);
         self.log(&self.paths.predicted_trace, &at, &traces);
     }
 }
