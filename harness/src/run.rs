@@ -94,12 +94,12 @@ pub fn run(
                         let mut solver_recorder =
                             recording.as_ref().map(|r| r.solver(entry.name()));
                         let observer: &mut dyn RolloutObserver = match &mut solver_recorder {
-                            Some(recorder) => recorder,
+                            Some(solver_recorder) => solver_recorder,
                             None => &mut NoObserver,
                         };
                         let done = rollout(&experiment.cell, entry, seed, observer);
-                        if let Some(recorder) = solver_recorder {
-                            recorder.finish(&done);
+                        if let Some(solver_recorder) = solver_recorder {
+                            solver_recorder.finish(&done);
                         }
                         progress.inc(1);
                         done.map(|r| (score_rollout(&experiment.cell, &r), r.planning_time))
