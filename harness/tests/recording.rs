@@ -504,8 +504,10 @@ fn a_full_disk_stops_recording_with_one_warning_and_the_same_results() {
         warnings.lock().unwrap().push(w.to_owned())
     });
     // Every write to /dev/full fails with "no space left on device".
-    for seed in 0..3 {
-        let partial = recorder.path_of(Seed(seed)).with_extension("rrd.part");
+    let partials: Vec<PathBuf> = (0..3)
+        .map(|seed| recorder.path_of(Seed(seed)).with_extension("rrd.part"))
+        .collect();
+    for partial in &partials {
         std::os::unix::fs::symlink("/dev/full", partial).unwrap();
     }
     for seed in 0..3 {
@@ -515,6 +517,9 @@ fn a_full_disk_stops_recording_with_one_warning_and_the_same_results() {
     }
     let report = recorder.report();
     assert!(report.files.is_empty());
+    // The failed seed leaves nothing behind; the others were never opened.
+    assert!(std::fs::symlink_metadata(&partials[0]).is_err());
+    assert!(std::fs::symlink_metadata(&partials[1]).is_ok());
     let warnings = warnings.into_inner().unwrap();
     assert_eq!(warnings.len(), 1, "{warnings:?}");
     assert!(

@@ -102,6 +102,8 @@ impl<'a> Recorder<'a> {
         let stream = match stream {
             Ok(stream) => stream,
             Err(reason) => {
+                // A full disk can fail the header after the file was created.
+                let _ = std::fs::remove_file(&partial);
                 self.stop(format!("cannot write {}: {reason}", partial.display()));
                 return None;
             }
