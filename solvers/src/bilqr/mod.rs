@@ -156,12 +156,17 @@ impl Bilqr {
         let mut mu = 0.0_f64;
         let mut mu_factor = 1.0_f64;
         let mut iterations = 0;
+        let mut linearised = false;
         let termination = loop {
             if iterations == self.settings.max_iterations {
                 break Termination::MaxIterations;
             }
             iterations += 1;
-            self.linearise_nominal();
+            // A rejected step leaves the nominal, and so its linearisation, as it was.
+            if !linearised {
+                self.linearise_nominal();
+                linearised = true;
+            }
             let Some(predicted) = self.backward_pass(mu) else {
                 if !raise(&mut mu, &mut mu_factor) {
                     break Termination::RegularisationExhausted;
@@ -178,6 +183,7 @@ impl Bilqr {
             }
             match self.line_search(predicted) {
                 Some(change) => {
+                    linearised = false;
                     self.cost_history.push(self.nominal.cost);
                     lower(&mut mu, &mut mu_factor);
                     if change < self.settings.tolerance {
