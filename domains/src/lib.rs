@@ -3,12 +3,14 @@
 //! covariances, input bounds, goals and success tests. Nothing here knows a solver.
 
 mod aircraft;
+mod bilinear;
 mod cartpole;
 mod catalogue;
 mod linear;
 mod plant;
 
 pub use aircraft::Aircraft;
+pub use bilinear::BilinearPlant;
 pub use cartpole::{CartPole, CartPoleVariant};
 pub use catalogue::{Domain, Observability, UnknownName, build_plant};
 pub use linear::LinearPlant;

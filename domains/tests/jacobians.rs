@@ -1,6 +1,6 @@
 //! Every derivative a plant reports matches central finite differences of the function below it.
 
-use domains::{Domain, Observability, Plant, build_plant};
+use domains::{BilinearPlant, Domain, Observability, Plant, build_plant};
 use nalgebra::DMatrix;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -17,6 +17,7 @@ fn all_plants() -> Vec<Box<dyn Plant>> {
         }
     }
     assert_eq!(plants.len(), 5);
+    plants.push(Box::new(BilinearPlant::synthetic(3, 2, 7, 1)));
     plants
 }
 

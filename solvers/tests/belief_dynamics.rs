@@ -1,20 +1,23 @@
 //! BiLQR's belief Jacobians `∂F/∂b` and `∂F/∂a` against central finite differences of `F`.
 
-use domains::{Domain, Observability, Plant, build_plant};
+use domains::{BilinearPlant, Domain, Observability, Plant, build_plant};
 use nalgebra::{DMatrix, DVector};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use solvers::BeliefDynamics;
 
 fn all_plants() -> Vec<Box<dyn Plant>> {
-    [Domain::Cartpole, Domain::CartpoleUpright, Domain::Aircraft]
-        .into_iter()
-        .flat_map(|d| {
-            [Observability::Full, Observability::Partial]
-                .into_iter()
-                .filter_map(move |o| build_plant(d, o).ok())
-        })
-        .collect()
+    let mut plants: Vec<Box<dyn Plant>> =
+        [Domain::Cartpole, Domain::CartpoleUpright, Domain::Aircraft]
+            .into_iter()
+            .flat_map(|d| {
+                [Observability::Full, Observability::Partial]
+                    .into_iter()
+                    .filter_map(move |o| build_plant(d, o).ok())
+            })
+            .collect();
+    plants.push(Box::new(BilinearPlant::synthetic(3, 2, 5, 2)));
+    plants
 }
 
 /// A belief near the prior with a random positive definite covariance, packed as `[μ, vech Σ]`.
