@@ -33,6 +33,34 @@ pub fn sysid_cost(plant: &dyn Plant, measure: UncertaintyMeasure) -> Cost {
     }
 }
 
+/// SPEC §3 MIAC cost of a plant (the cart-pole row also serves cartpole-upright).
+pub fn miac_cost(plant: &dyn Plant, measure: UncertaintyMeasure) -> Cost {
+    let spec = plant.spec();
+    let diagonal = |v: &[f64]| DVector::from_column_slice(v);
+    let base = Cost {
+        measure,
+        goal: spec.goal.clone(),
+        ..sysid_cost(plant, measure)
+    };
+    if spec.name.starts_with("cartpole") {
+        Cost {
+            state_weight: diagonal(&[1e-10, 0.1, 1e-10, 0.1]),
+            input_weight: diagonal(&[0.05]),
+            terminal_weight: diagonal(&[1e-4, 0.1, 1e-4, 0.1]),
+            ..base
+        }
+    } else {
+        Cost {
+            state_weight: diagonal(&[10.0, 50.0, 100.0, 10.0]),
+            input_weight: diagonal(&[1.0, 10.0]),
+            terminal_weight: diagonal(&[10.0, 50.0, 100.0, 10.0]),
+            lambda_theta: 10.0,
+            lambda_rest: 0.1,
+            ..base
+        }
+    }
+}
+
 /// Beliefs of one EKF episode under random inputs, without noise on the observations, so the
 /// sequence is fixed and plausible.
 pub fn belief_sequence(plant: &Arc<dyn Plant>, steps: usize) -> Vec<Belief> {

@@ -126,7 +126,7 @@ impl Plant for Aircraft {
     fn dynamics_hessians(&self, _x: &[f64], _theta: &[f64], _a: &[f64], out: &mut [DMatrix<f64>]) {
         let first_input = self.spec.dims.n();
         for (i, h) in out.iter_mut().enumerate() {
-            h.fill(0.0);
+            h.as_mut_slice().fill(0.0);
             let (theta_a, theta_b) = (NX + i, 2 * NX + i);
             h[(0, theta_a)] = DT;
             h[(theta_a, 0)] = DT;

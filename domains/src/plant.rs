@@ -177,6 +177,6 @@ pub(crate) fn leading_states_jacobian(gx: &mut DMatrix<f64>) {
 
 pub(crate) fn fill_zero(matrices: &mut [DMatrix<f64>]) {
     for m in matrices.iter_mut() {
-        m.fill(0.0);
+        m.as_mut_slice().fill(0.0);
     }
 }
