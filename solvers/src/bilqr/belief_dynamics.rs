@@ -62,6 +62,8 @@ pub struct BeliefDynamics {
     cov: DMatrix<f64>,
     dynamics_hessians: Vec<DMatrix<f64>>,
     observation_hessians: Vec<DMatrix<f64>>,
+    /// Whether `g` is curved at the predicted mean, so that the mean moves `C`.
+    observation_curved: bool,
     /// `G = L A`: the covariance block of `Ã` is `vech(G dΣ Gᵀ)`.
     g: DMatrix<f64>,
     /// `Σ Gᵀ`: the mean's and inputs' share is `L dA (Σ Gᵀ)` plus its transpose.
@@ -89,6 +91,7 @@ impl BeliefDynamics {
             cov: nn(),
             dynamics_hessians: vec![DMatrix::zeros(d.nz(), d.nz()); d.nx],
             observation_hessians: vec![DMatrix::zeros(d.nx, d.nx); d.ny],
+            observation_curved: false,
             g: nn(),
             cov_gt: nn(),
             d_a: nn(),
@@ -154,6 +157,10 @@ impl BeliefDynamics {
             &self.ekf.predicted_mean.as_slice()[..nx],
             &mut self.observation_hessians,
         );
+        self.observation_curved = self
+            .observation_hessians
+            .iter()
+            .any(|h| h.iter().any(|v| *v != 0.0));
 
         a_tilde.fill(0.0);
         a_tilde.view_mut((0, 0), (n, n)).copy_from(&self.ekf.a);
@@ -229,6 +236,9 @@ impl BeliefDynamics {
             self.d_post.fill(0.0);
         }
 
+        if !self.observation_curved {
+            return;
+        }
         // dC from the move of the predicted mean, dμ' = A e_k or B e_j.
         let column = if k < n {
             self.ekf.a.column(k)

@@ -1,0 +1,26 @@
+//! Runs 30 warm-started BiLQR plans on one plant, for instruction-count profiles
+//! (`valgrind --tool=callgrind target/release/examples/profile_plans cartpole`).
+
+use domains::{Domain, Observability};
+use miac_benches::{belief_sequence, plant, sysid_cost};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use solvers::{Bilqr, BilqrSettings, Planner, UncertaintyMeasure};
+
+fn main() {
+    let domain = match std::env::args().nth(1).as_deref() {
+        Some("aircraft") => Domain::Aircraft,
+        _ => Domain::Cartpole,
+    };
+    let plant = plant(domain, Observability::Full);
+    let beliefs = belief_sequence(&plant, 30);
+    let cost = sysid_cost(plant.as_ref(), UncertaintyMeasure::Quadratic);
+    let mut bilqr = Bilqr::new(plant.clone(), cost, BilqrSettings::default());
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let iterations: usize = beliefs
+        .iter()
+        .enumerate()
+        .map(|(t, b)| bilqr.plan(b, t, &mut rng).expect("plan").report.iterations)
+        .sum();
+    println!("{} plans, {iterations} iterations", beliefs.len());
+}
