@@ -17,7 +17,63 @@ fn all_plants() -> Vec<Box<dyn Plant>> {
             })
             .collect();
     plants.push(Box::new(BilinearPlant::synthetic(3, 2, 5, 2)));
+    plants.push(Box::new(CurvedObservation(
+        build_plant(Domain::Cartpole, Observability::Full).unwrap(),
+    )));
     plants
+}
+
+/// A cart-pole observed through `g(x) = [sin p, ψ², p ψ̇, ψ̇]`, so that the mean moves `C` and the
+/// `K dC Σp Lᵀ` terms of the Jacobian are exercised (the catalogue's plants observe linearly).
+struct CurvedObservation(Box<dyn Plant>);
+
+impl Plant for CurvedObservation {
+    fn spec(&self) -> &domains::PlantSpec {
+        self.0.spec()
+    }
+    fn spec_mut(&mut self) -> &mut domains::PlantSpec {
+        self.0.spec_mut()
+    }
+    fn step(&self, x: &[f64], theta: &[f64], a: &[f64], next: &mut [f64]) {
+        self.0.step(x, theta, a, next)
+    }
+    fn observe(&self, x: &[f64], out: &mut [f64]) {
+        out.copy_from_slice(&[x[0].sin(), x[1] * x[1], x[0] * x[3], x[3]]);
+    }
+    fn dynamics_jacobians(
+        &self,
+        x: &[f64],
+        theta: &[f64],
+        a: &[f64],
+        fx: &mut DMatrix<f64>,
+        ftheta: &mut DMatrix<f64>,
+        fa: &mut DMatrix<f64>,
+    ) {
+        self.0.dynamics_jacobians(x, theta, a, fx, ftheta, fa)
+    }
+    fn observation_jacobian(&self, x: &[f64], gx: &mut DMatrix<f64>) {
+        gx.fill(0.0);
+        gx[(0, 0)] = x[0].cos();
+        gx[(1, 1)] = 2.0 * x[1];
+        gx[(2, 0)] = x[3];
+        gx[(2, 3)] = x[0];
+        gx[(3, 3)] = 1.0;
+    }
+    fn dynamics_hessians(&self, x: &[f64], theta: &[f64], a: &[f64], out: &mut [DMatrix<f64>]) {
+        self.0.dynamics_hessians(x, theta, a, out)
+    }
+    fn observation_hessians(&self, x: &[f64], out: &mut [DMatrix<f64>]) {
+        for h in out.iter_mut() {
+            h.fill(0.0);
+        }
+        out[0][(0, 0)] = -x[0].sin();
+        out[1][(1, 1)] = 2.0;
+        out[2][(0, 3)] = 1.0;
+        out[2][(3, 0)] = 1.0;
+    }
+    fn success(&self, x: &[f64]) -> bool {
+        self.0.success(x)
+    }
 }
 
 /// A belief near the prior with a random positive definite covariance, packed as `[μ, vech Σ]`.
