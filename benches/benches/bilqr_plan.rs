@@ -63,5 +63,27 @@ fn warm_plans(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, warm_plans);
+/// A fresh planner per sample: no warm start, zero inputs as the first nominal (Algorithm 1).
+fn cold_plans(c: &mut Criterion) {
+    let mut group = c.benchmark_group("bilqr_plan_cold");
+    for (domain, name) in [
+        (Domain::Cartpole, "cartpole-full n=5 nb=20"),
+        (Domain::Aircraft, "aircraft-full n=12 nb=90"),
+    ] {
+        let plant = plant(domain, Observability::Full);
+        let belief = &belief_sequence(&plant, 10)[5];
+        let cost = sysid_cost(plant.as_ref(), UncertaintyMeasure::Quadratic);
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        group.bench_function(name, |b| {
+            b.iter_batched_ref(
+                || Bilqr::new(plant.clone(), cost.clone(), BilqrSettings::default()),
+                |bilqr| bilqr.plan(black_box(belief), 0, &mut rng).expect("plan"),
+                criterion::BatchSize::SmallInput,
+            )
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, warm_plans, cold_plans);
 criterion_main!(benches);
