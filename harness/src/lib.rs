@@ -6,6 +6,7 @@
 pub use {domains, solvers};
 
 pub mod config;
+pub mod persist;
 pub mod registry;
 pub mod report;
 pub mod rollout;
@@ -19,8 +20,11 @@ pub use rollout::{
     Cell, Failure, FailureKind, NoObserver, ParameterJump, Rollout, RolloutObserver, StepRecord,
     rollout,
 };
-pub use run::{ExperimentResults, RunError, RunOptions, ScoredSolver, SolverResults, run};
+pub use run::{
+    ExperimentResults, NoStore, RunError, RunOptions, ScoredSolver, SeedStore, SolverResults, run,
+    run_resuming,
+};
 pub use score::{
-    DIVERGENCE_THRESHOLD, FinalMetrics, MeanSe, SeedOutcome, SeedScore, SolverSummary,
+    DIVERGENCE_THRESHOLD, FinalMetrics, MeanSe, SeedOutcome, SeedScore, SolverSummary, ThetaStep,
 };
 pub use streams::{Purpose, Seed, SeedStreams, StreamKey};

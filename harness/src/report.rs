@@ -49,9 +49,9 @@ pub fn write_outputs(
     Ok(())
 }
 
-fn write_atomic(path: &Path, bytes: &[u8]) -> io::Result<()> {
+pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> io::Result<()> {
     let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("out");
-    let temporary = path.with_file_name(format!(".{name}.{}.tmp", std::process::id()));
+    let temporary = path.with_file_name(format!(".{name}.{}{TEMPORARY}", std::process::id()));
     let written = fs::File::create(&temporary).and_then(|mut file| {
         file.write_all(bytes)?;
         file.sync_all()
@@ -64,6 +64,25 @@ fn write_atomic(path: &Path, bytes: &[u8]) -> io::Result<()> {
             Err(e)
         }
     }
+}
+
+const TEMPORARY: &str = ".tmp";
+
+/// Deletes the temporary files of [`write_atomic`] that a killed run left in `dir` (not below it);
+/// a missing `dir` has none. Only one run may write a folder at a time.
+pub(crate) fn remove_stale_temporaries(dir: &Path) -> Result<(), WriteError> {
+    let Ok(entries) = fs::read_dir(dir) else {
+        return Ok(());
+    };
+    for entry in entries.flatten() {
+        let name = entry.file_name();
+        let name = name.to_string_lossy();
+        if name.starts_with('.') && name.ends_with(TEMPORARY) {
+            let path = entry.path();
+            fs::remove_file(&path).map_err(|source| WriteError { path, source })?;
+        }
+    }
+    Ok(())
 }
 
 /// One seed of one solver, the same row in JSON and CSV. No wall times: see `timings.json`.
@@ -162,7 +181,10 @@ struct NotApplicableRow<'a> {
     reason: String,
 }
 
-fn seeds_json(experiment: &Experiment, results: &ExperimentResults) -> io::Result<String> {
+pub(crate) fn seeds_json(
+    experiment: &Experiment,
+    results: &ExperimentResults,
+) -> io::Result<String> {
     #[derive(Serialize)]
     struct SeedsFile<'a> {
         #[serde(flatten)]
@@ -209,9 +231,10 @@ fn timings_json(experiment: &Experiment, results: &ExperimentResults) -> io::Res
     #[derive(Serialize)]
     struct SolverTimes<'a> {
         solver: &'a str,
+        /// Over the seeds run this time; seeds read back from per-seed files have no time.
         planning_seconds: f64,
         planning_seconds_per_step: Option<f64>,
-        planning_seconds_per_seed: Vec<f64>,
+        planning_seconds_per_seed: Vec<Option<f64>>,
     }
     #[derive(Serialize)]
     struct TimingsFile<'a> {
@@ -222,8 +245,15 @@ fn timings_json(experiment: &Experiment, results: &ExperimentResults) -> io::Res
     }
     let solvers = scored(results)
         .map(|(solver, scored)| {
-            let total: f64 = scored.planning_time.iter().map(|d| d.as_secs_f64()).sum();
-            let steps: usize = scored.seeds.iter().map(|s| s.steps_completed).sum();
+            let timed = || {
+                scored
+                    .seeds
+                    .iter()
+                    .zip(&scored.planning_time)
+                    .filter_map(|(s, t)| t.map(|t| (s.steps_completed, t.as_secs_f64())))
+            };
+            let total: f64 = timed().map(|(_, t)| t).sum();
+            let steps: usize = timed().map(|(steps, _)| steps).sum();
             SolverTimes {
                 solver,
                 planning_seconds: total,
@@ -231,7 +261,7 @@ fn timings_json(experiment: &Experiment, results: &ExperimentResults) -> io::Res
                 planning_seconds_per_seed: scored
                     .planning_time
                     .iter()
-                    .map(|d| d.as_secs_f64())
+                    .map(|t| t.map(|t| t.as_secs_f64()))
                     .collect(),
             }
         })
@@ -340,23 +370,25 @@ pub fn timing_markdown(results: &ExperimentResults) -> String {
                 .iter()
                 .zip(&scored.planning_time)
                 .filter(|(seed, _)| seed.steps_completed > 0)
-                .map(|(seed, time)| 1e3 * time.as_secs_f64() / seed.steps_completed as f64),
+                .filter_map(|(seed, time)| {
+                    time.map(|t| 1e3 * t.as_secs_f64() / seed.steps_completed as f64)
+                }),
         );
         table_row(&mut out, &[solver.to_owned(), mean_se(ms)]);
     }
     out
 }
 
-fn table_header(out: &mut String, columns: &[&str]) {
+pub(crate) fn table_header(out: &mut String, columns: &[&str]) {
     let _ = writeln!(out, "| {} |", columns.join(" | "));
     let _ = writeln!(out, "|{}", "---|".repeat(columns.len()));
 }
 
-fn table_row(out: &mut String, cells: &[String]) {
+pub(crate) fn table_row(out: &mut String, cells: &[String]) {
     let _ = writeln!(out, "| {} |", cells.join(" | "));
 }
 
-fn mean_se(value: Option<MeanSe>) -> String {
+pub(crate) fn mean_se(value: Option<MeanSe>) -> String {
     match value {
         None => "–".to_owned(),
         Some(MeanSe { mean, se: None, .. }) => significant(mean),
@@ -367,7 +399,7 @@ fn mean_se(value: Option<MeanSe>) -> String {
 }
 
 /// Four significant digits: fixed notation between 1e-3 and 1e5, scientific outside.
-fn significant(x: f64) -> String {
+pub(crate) fn significant(x: f64) -> String {
     if x == 0.0 || !x.is_finite() {
         return x.to_string();
     }

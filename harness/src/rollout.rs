@@ -7,10 +7,12 @@ use std::time::{Duration, Instant};
 
 use domains::{Gaussian, Plant, sample_gaussian};
 use nalgebra::DVector;
+use serde::{Deserialize, Serialize};
 use solvers::{Belief, Cost, Estimator, EstimatorError, Plan, PlanError, Planner, Termination};
 use thiserror::Error;
 
 use crate::config::Task;
+use crate::persist::float;
 use crate::registry::{NotApplicable, PlannerSettings, Solver, SolverContext, SolverEntry};
 use crate::streams::{Seed, SeedStreams, StreamKey};
 
@@ -65,18 +67,23 @@ pub struct StepRecord {
     pub iterations: usize,
 }
 
-#[derive(Debug, Clone, PartialEq, Error)]
+/// Serialised so that per-seed files keep the failure typed (see `persist`).
+#[derive(Debug, Clone, PartialEq, Error, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum FailureKind {
     #[error("planner: {0}")]
-    Planner(PlanError),
+    Planner(#[serde(with = "PlanErrorDef")] PlanError),
     #[error("the action has {given} entries, the plant takes {expected}")]
     ActionWrongSize { given: usize, expected: usize },
     #[error("the action {action:?} is outside the bounds")]
-    ActionOutOfBounds { action: Vec<f64> },
+    ActionOutOfBounds {
+        #[serde(with = "float::vec")]
+        action: Vec<f64>,
+    },
     #[error("the true state became non-finite")]
     NonFiniteState,
     #[error("estimator: {0}")]
-    Estimator(EstimatorError),
+    Estimator(#[serde(with = "EstimatorErrorDef")] EstimatorError),
     #[error("the belief became non-finite")]
     NonFiniteBelief,
     #[error("the covariance is no longer positive definite")]
@@ -84,11 +91,27 @@ pub enum FailureKind {
 }
 
 /// Why a seed stopped early, and in which step.
-#[derive(Debug, Clone, PartialEq, Error)]
+#[derive(Debug, Clone, PartialEq, Error, Serialize, Deserialize)]
 #[error("step {step}: {kind}")]
 pub struct Failure {
     pub step: usize,
     pub kind: FailureKind,
+}
+
+// serde's mirrors of the solvers' error types, which know nothing of files; the derive checks
+// that they list the same variants.
+#[derive(Serialize, Deserialize)]
+#[serde(remote = "PlanError", rename_all = "kebab-case")]
+enum PlanErrorDef {
+    NonFinite(String),
+}
+
+#[derive(Serialize, Deserialize)]
+#[serde(remote = "EstimatorError", rename_all = "kebab-case")]
+enum EstimatorErrorDef {
+    InnovationNotPositiveDefinite,
+    NonFinite,
+    CovarianceNotPositiveDefinite,
 }
 
 /// Watches a rollout step by step (e.g. a recorder) without the loop knowing what it does.

@@ -1,5 +1,6 @@
 //! Runs an experiment: every (solver, seed) rollout of its cell, in parallel with rayon, collected
-//! in (solver, seed) order so that the results never depend on the thread count (SPEC §5).
+//! in (solver, seed) order so that the results never depend on the thread count (SPEC §5). A
+//! [`SeedStore`] may supply seeds an earlier run finished and keep each seed as it finishes.
 
 use std::time::{Duration, Instant};
 
@@ -9,6 +10,7 @@ use thiserror::Error;
 
 use crate::config::Experiment;
 use crate::registry::{NotApplicable, Registry};
+use crate::report::WriteError;
 use crate::rollout::{NoObserver, rollout};
 use crate::score::{SeedScore, SolverSummary, score_rollout};
 use crate::streams::Seed;
@@ -26,6 +28,28 @@ pub enum RunError {
     UnknownSolver(#[from] domains::UnknownName),
     #[error("cannot start {threads} threads: {message}")]
     ThreadPool { threads: usize, message: String },
+    #[error(transparent)]
+    Store(#[from] WriteError),
+}
+
+/// Where a run finds the seeds an earlier run finished, and keeps those it finishes.
+pub trait SeedStore: Sync {
+    /// The stored score of `seed`, if there is one that can be trusted.
+    fn load(&self, solver: &str, seed: Seed) -> Option<SeedScore>;
+    fn save(&self, solver: &str, seed: Seed, score: &SeedScore) -> Result<(), WriteError>;
+}
+
+/// The store of runs that keep nothing.
+pub struct NoStore;
+
+impl SeedStore for NoStore {
+    fn load(&self, _solver: &str, _seed: Seed) -> Option<SeedScore> {
+        None
+    }
+
+    fn save(&self, _solver: &str, _seed: Seed, _score: &SeedScore) -> Result<(), WriteError> {
+        Ok(())
+    }
 }
 
 /// The seeds of a solver that applies to the cell.
@@ -33,8 +57,9 @@ pub enum RunError {
 pub struct ScoredSolver {
     pub seeds: Vec<SeedScore>,
     pub summary: SolverSummary,
-    /// Planning wall time of each seed, in seed order; reported apart from the results.
-    pub planning_time: Vec<Duration>,
+    /// Planning wall time of each seed, in seed order; reported apart from the results. `None`
+    /// for a seed read back from a [`SeedStore`].
+    pub planning_time: Vec<Option<Duration>>,
 }
 
 #[derive(Debug, Clone)]
@@ -55,6 +80,16 @@ pub fn run(
     registry: &Registry,
     options: &RunOptions,
 ) -> Result<ExperimentResults, RunError> {
+    run_resuming(experiment, registry, options, &NoStore)
+}
+
+/// [`run`], taking the seeds `store` has and saving each other seed as soon as it is scored.
+pub fn run_resuming(
+    experiment: &Experiment,
+    registry: &Registry,
+    options: &RunOptions,
+    store: &dyn SeedStore,
+) -> Result<ExperimentResults, RunError> {
     let entries = experiment
         .solvers
         .iter()
@@ -73,13 +108,23 @@ pub fn run(
         ProgressBar::hidden()
     };
     let started = Instant::now();
-    let run_all = || -> Vec<_> {
+    let run_all = || -> Result<Vec<_>, WriteError> {
         jobs.par_iter()
             .map(|(solver, seed)| {
-                let done = rollout(&experiment.cell, entries[*solver], *seed, &mut NoObserver)
-                    .map(|r| (score_rollout(&experiment.cell, &r), r.planning_time));
+                let entry = entries[*solver];
+                let done = match store.load(entry.name(), *seed) {
+                    Some(score) => Ok((score, None)),
+                    None => match rollout(&experiment.cell, entry, *seed, &mut NoObserver) {
+                        Ok(r) => {
+                            let score = score_rollout(&experiment.cell, &r);
+                            store.save(entry.name(), *seed, &score)?;
+                            Ok((score, Some(r.planning_time)))
+                        }
+                        Err(not_applicable) => Err(not_applicable),
+                    },
+                };
                 progress.inc(1);
-                done
+                Ok(done)
             })
             .collect()
     };
@@ -93,7 +138,7 @@ pub fn run(
                 message: e.to_string(),
             })?
             .install(run_all),
-    }
+    }?
     .into_iter();
     progress.finish_and_clear();
     let solvers = entries

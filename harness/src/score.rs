@@ -1,12 +1,15 @@
 //! Scores of SPEC §5: per seed at the final step `tr(Σθθ)` and `log p(θ̂)`, for MIAC the realised
 //! cost and success on the true states, and per solver the mean ± standard error over the seeds
-//! that did not fail, with the failed and diverged seeds counted beside them.
+//! that did not fail, with the failed and diverged seeds counted beside them. Each seed also keeps
+//! its θ estimate step by step, for the plots of SPEC §5.
 
 use std::collections::BTreeMap;
 
+use serde::{Deserialize, Serialize};
 use solvers::Termination;
 
 use crate::config::Task;
+use crate::persist::float;
 use crate::rollout::{Cell, Failure, FailureKind, Rollout};
 use crate::streams::Seed;
 
@@ -14,36 +17,61 @@ use crate::streams::Seed;
 pub const DIVERGENCE_THRESHOLD: f64 = 1e6;
 
 /// The metrics of a seed that ran all its steps.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct FinalMetrics {
+    #[serde(with = "float")]
     pub theta_trace: f64,
     /// `log N(θ_true; μθ, Σθθ)` at the final step.
+    #[serde(with = "float")]
     pub log_density: f64,
     /// MIAC: mean of `(x_t − x_goal)ᵀ Q (x_t − x_goal) + a_tᵀ R a_t` over the steps, `x_t` the
     /// true state `a_t` was applied in.
+    #[serde(with = "float::option")]
     pub cost: Option<f64>,
     /// MIAC: fraction of steps whose resulting true state passes the plant's success test.
+    #[serde(with = "float::option")]
     pub success: Option<f64>,
 }
 
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum SeedOutcome {
     Completed(FinalMetrics),
     Failed(Failure),
 }
 
+/// The estimator's θ belief and the true θ at time `t + 1`, after step `t`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ThetaStep {
+    /// `μθ`.
+    #[serde(with = "float::vec")]
+    pub mean: Vec<f64>,
+    /// `diag(Σθθ)`.
+    #[serde(with = "float::vec")]
+    pub variance: Vec<f64>,
+    #[serde(with = "float::vec")]
+    pub truth: Vec<f64>,
+    /// `log N(θ_true; μθ, Σθθ)`; `None` when Σθθ has no Cholesky factor.
+    #[serde(with = "float::option")]
+    pub log_density: Option<f64>,
+}
+
 /// One seed's results; everything but `outcome` covers the steps done, failed or not.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SeedScore {
     pub seed: Seed,
     pub steps_completed: usize,
+    #[serde(with = "float")]
     pub max_abs_state: f64,
     pub diverged: bool,
     pub covariance_repairs: usize,
     pub terminations: BTreeMap<Termination, usize>,
     /// Mean planner iterations per step; `None` if no step was done.
+    #[serde(with = "float::option")]
     pub mean_iterations: Option<f64>,
     pub outcome: SeedOutcome,
+    /// One entry per step done.
+    pub theta: Vec<ThetaStep>,
 }
 
 pub fn score_rollout(cell: &Cell, rollout: &Rollout) -> SeedScore {
@@ -57,6 +85,16 @@ pub fn score_rollout(cell: &Cell, rollout: &Rollout) -> SeedScore {
         Some(failure) => SeedOutcome::Failed(failure.clone()),
         None => final_metrics(cell, rollout),
     };
+    let nx = cell.plant.spec().dims.nx;
+    let theta = steps
+        .iter()
+        .map(|step| ThetaStep {
+            mean: step.belief_mean.as_slice()[nx..].to_vec(),
+            variance: step.belief_variance.as_slice()[nx..].to_vec(),
+            truth: step.theta.as_slice().to_vec(),
+            log_density: step.theta_log_density,
+        })
+        .collect();
     SeedScore {
         seed: rollout.seed,
         steps_completed: steps.len(),
@@ -66,6 +104,7 @@ pub fn score_rollout(cell: &Cell, rollout: &Rollout) -> SeedScore {
         terminations,
         mean_iterations,
         outcome,
+        theta,
     }
 }
 

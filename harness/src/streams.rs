@@ -4,10 +4,10 @@
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha20Rng;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// Index of a rollout within a cell, `0..S`; it fixes the truth and every noise draw.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
 #[serde(transparent)]
 pub struct Seed(pub u32);
 
@@ -77,8 +77,8 @@ impl SeedStreams {
 }
 
 /// FNV-1a, 64 bits: fixed by its published constants, so keys hash alike on every platform and
-/// Rust version (unlike `std`'s hasher).
-fn fnv1a64(bytes: &[u8]) -> u64 {
+/// Rust version (unlike `std`'s hasher). Also the checksum and fingerprint of per-seed files.
+pub(crate) fn fnv1a64(bytes: &[u8]) -> u64 {
     const OFFSET_BASIS: u64 = 0xcbf2_9ce4_8422_2325;
     const PRIME: u64 = 0x0000_0100_0000_01b3;
     bytes.iter().fold(OFFSET_BASIS, |hash, byte| {
