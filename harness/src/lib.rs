@@ -6,13 +6,18 @@
 pub use {domains, solvers};
 
 pub mod config;
+pub mod fixtures;
+pub mod paired;
 pub mod persist;
+pub mod plots;
 pub mod registry;
 pub mod report;
+pub mod reproduce;
 pub mod rollout;
 pub mod run;
 pub mod score;
 pub mod streams;
+pub mod tables;
 
 pub use config::{ConfigError, Experiment, Task};
 pub use registry::{NotApplicable, PlannerSettings, Registry, Solver, SolverContext, SolverEntry};

@@ -1,5 +1,6 @@
-//! `miac`: runs an experiment file and writes its results (SPEC §5). Every error is one line on
-//! stderr, `error: …`, with exit code 2.
+//! `miac`: runs an experiment file, or every cell of the paper's tables (`reproduce`), and checks
+//! or rewrites the golden fixtures (SPEC §5). Every error is one line on stderr, `error: …`, with
+//! exit code 2; fixtures that moved exit with 1 after listing the differences.
 
 use std::io::IsTerminal;
 use std::path::PathBuf;
@@ -7,7 +8,9 @@ use std::process::ExitCode;
 
 use clap::error::ErrorKind;
 use clap::{Parser, Subcommand};
-use harness::{ConfigError, Experiment, Registry, RunError, RunOptions, report};
+use harness::fixtures::{self, FixtureError};
+use harness::reproduce::{self, LoadError, ReproduceError, ReproduceOptions};
+use harness::{Registry, RunError, RunOptions, report};
 use thiserror::Error;
 
 #[derive(Parser)]
@@ -37,21 +40,53 @@ enum Command {
         #[arg(long, value_parser = clap::value_parser!(u16).range(1..))]
         threads: Option<u16>,
     },
+    /// Runs every cell of Tables I and II and the time-varying run, resuming from the per-seed
+    /// files of an earlier run, and writes the tables and plots.
+    Reproduce {
+        /// Runs seeds 0..N of every cell instead of each file's count.
+        #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
+        seeds: Option<u32>,
+        /// Output folder.
+        #[arg(long, default_value = "results")]
+        out: PathBuf,
+        /// Threads of a local rayon pool [default: one per core].
+        #[arg(long, value_parser = clap::value_parser!(u16).range(1..))]
+        threads: Option<u16>,
+        /// Folder of the experiment files (table1/, table2/, time-varying.toml).
+        #[arg(long, default_value = "harness/experiments")]
+        experiments: PathBuf,
+    },
+    /// Recomputes the golden fixtures and lists every value that moved; --write replaces them.
+    Fixtures {
+        /// Rewrites the fixture files from the current code instead of checking them.
+        #[arg(long)]
+        write: bool,
+        /// Folder of the experiment files.
+        #[arg(long, default_value = "harness/experiments")]
+        experiments: PathBuf,
+        /// Folder of the fixture files.
+        #[arg(long, default_value = "fixtures")]
+        fixtures: PathBuf,
+    },
 }
 
 #[derive(Debug, Error)]
 enum CliError {
-    #[error("cannot read {path}: {source}")]
-    Read {
-        path: PathBuf,
-        source: std::io::Error,
-    },
-    #[error("{path}: {source}")]
-    Config { path: PathBuf, source: ConfigError },
+    #[error(transparent)]
+    Load(#[from] LoadError),
     #[error(transparent)]
     Run(#[from] RunError),
     #[error(transparent)]
     Write(#[from] report::WriteError),
+    #[error(transparent)]
+    Reproduce(#[from] ReproduceError),
+    #[error(transparent)]
+    Fixture(#[from] FixtureError),
+    #[error(
+        "{0} fixture values moved (listed above); if the change is intended, run `miac fixtures \
+         --write`"
+    )]
+    FixturesMoved(usize),
 }
 
 fn main() -> ExitCode {
@@ -87,40 +122,79 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e}");
-            ExitCode::from(2)
+            ExitCode::from(match e {
+                CliError::FixturesMoved(_) => 1,
+                _ => 2,
+            })
         }
     }
 }
 
 fn execute(command: Command) -> Result<(), CliError> {
-    let Command::Run {
-        experiment: path,
-        out,
-        seeds,
-        threads,
-    } = command;
-    let text = std::fs::read_to_string(&path).map_err(|source| CliError::Read {
-        path: path.clone(),
-        source,
-    })?;
-    let config = |source| CliError::Config {
-        path: path.clone(),
-        source,
-    };
     let registry = Registry::builtin();
-    let mut experiment = Experiment::from_toml(&text, &registry).map_err(config)?;
-    if let Some(seeds) = seeds {
-        experiment.set_seeds(seeds).map_err(config)?;
+    let progress = std::io::stderr().is_terminal();
+    match command {
+        Command::Run {
+            experiment,
+            out,
+            seeds,
+            threads,
+        } => {
+            let experiment = reproduce::load_experiment(&experiment, &registry, seeds)?;
+            let options = RunOptions {
+                threads: threads.map(usize::from),
+                progress,
+            };
+            let results = harness::run(&experiment, &registry, &options)?;
+            let out = out.unwrap_or_else(|| PathBuf::from("results").join(&experiment.name));
+            report::write_outputs(&out, &experiment, &results)?;
+            println!("{}", report::summary_markdown(&experiment, &results));
+            println!("{}", report::timing_markdown(&results));
+            println!("Results in {}/", out.display());
+        }
+        Command::Reproduce {
+            seeds,
+            out,
+            threads,
+            experiments,
+        } => {
+            let options = ReproduceOptions {
+                experiments,
+                out,
+                seeds,
+                threads: threads.map(usize::from),
+                progress,
+            };
+            let done = reproduce::reproduce(&options, &registry)?;
+            println!("{}", done.markdown);
+            let seconds = done.wall_time.as_secs_f64();
+            let counts = done.store_counts();
+            println!(
+                "{} rollouts ({} resumed from per-seed files) in {seconds:.1} s: {:.1} seeds/s. \
+                 Results in {}/",
+                done.rollouts(),
+                counts.resumed,
+                done.rollouts() as f64 / seconds,
+                options.out.display()
+            );
+        }
+        Command::Fixtures {
+            write,
+            experiments,
+            fixtures,
+        } => {
+            if write {
+                let written = fixtures::write_all(&experiments, &fixtures, &registry)?;
+                println!("Wrote {written} fixtures to {}/", fixtures.display());
+            } else {
+                let differences = fixtures::check_all(&experiments, &fixtures, &registry)?;
+                if !differences.is_empty() {
+                    print!("{}", fixtures::listing(&differences));
+                    return Err(CliError::FixturesMoved(differences.len()));
+                }
+                println!("Every fixture in {}/ matches.", fixtures.display());
+            }
+        }
     }
-    let options = RunOptions {
-        threads: threads.map(usize::from),
-        progress: std::io::stderr().is_terminal(),
-    };
-    let results = harness::run(&experiment, &registry, &options)?;
-    let out = out.unwrap_or_else(|| PathBuf::from("results").join(&experiment.name));
-    report::write_outputs(&out, &experiment, &results)?;
-    println!("{}", report::summary_markdown(&experiment, &results));
-    println!("{}", report::timing_markdown(&results));
-    println!("Results in {}/", out.display());
     Ok(())
 }

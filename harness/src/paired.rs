@@ -1,0 +1,155 @@
+//! BiLQR against a baseline on the seeds both completed (SPEC §5: common random numbers make the
+//! seeds pairs): how often BiLQR was better per metric, and an exact two-sided sign test on it.
+
+use std::cmp::Ordering;
+
+use crate::score::{FinalMetrics, MeanSe, SeedOutcome, SeedScore, SolverSummary};
+
+/// A metric of the tables and which way is better.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Metric {
+    ThetaTrace,
+    LogDensity,
+    Cost,
+    Success,
+}
+
+impl Metric {
+    pub const SYSID: [Metric; 2] = [Metric::ThetaTrace, Metric::LogDensity];
+    pub const MIAC: [Metric; 4] = [
+        Metric::ThetaTrace,
+        Metric::LogDensity,
+        Metric::Cost,
+        Metric::Success,
+    ];
+
+    pub fn value(self, metrics: &FinalMetrics) -> Option<f64> {
+        match self {
+            Metric::ThetaTrace => Some(metrics.theta_trace),
+            Metric::LogDensity => Some(metrics.log_density),
+            Metric::Cost => metrics.cost,
+            Metric::Success => metrics.success,
+        }
+    }
+
+    pub fn summary(self, summary: &SolverSummary) -> Option<MeanSe> {
+        match self {
+            Metric::ThetaTrace => summary.theta_trace,
+            Metric::LogDensity => summary.log_density,
+            Metric::Cost => summary.cost,
+            Metric::Success => summary.success,
+        }
+    }
+
+    pub fn higher_is_better(self) -> bool {
+        matches!(self, Metric::LogDensity | Metric::Success)
+    }
+
+    /// The column heading in Markdown.
+    pub fn markdown(self) -> &'static str {
+        match self {
+            Metric::ThetaTrace => "tr(Σθθ)",
+            Metric::LogDensity => "log p(θ̂)",
+            Metric::Cost => "cost",
+            Metric::Success => "success",
+        }
+    }
+
+    /// The column heading in LaTeX, in the paper's notation.
+    pub fn latex(self) -> &'static str {
+        match self {
+            Metric::ThetaTrace => r"$\mathrm{tr}(\Sigma_{\theta\theta,T})$",
+            Metric::LogDensity => r"$\log p_{\hat\theta,T}$",
+            Metric::Cost => "cost",
+            Metric::Success => "success",
+        }
+    }
+}
+
+/// One baseline, one metric.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PairedComparison {
+    /// Seeds that both solvers completed.
+    pub common: usize,
+    pub bilqr_better: usize,
+    pub bilqr_worse: usize,
+    /// Exact two-sided sign test on the untied pairs; `None` if every pair ties.
+    pub p_value: Option<f64>,
+}
+
+impl PairedComparison {
+    /// Pairs the two solvers' seeds by index; a value that does not compare (NaN) is a tie.
+    pub fn of(bilqr: &[SeedScore], baseline: &[SeedScore], metric: Metric) -> Self {
+        let completed = |s: &SeedScore| match &s.outcome {
+            SeedOutcome::Completed(m) => metric.value(m),
+            SeedOutcome::Failed(_) => None,
+        };
+        let (mut common, mut better, mut worse) = (0, 0, 0);
+        for (b, other) in bilqr.iter().zip(baseline) {
+            debug_assert_eq!(b.seed, other.seed);
+            let (Some(b), Some(other)) = (completed(b), completed(other)) else {
+                continue;
+            };
+            common += 1;
+            let order = b.partial_cmp(&other).unwrap_or(Ordering::Equal);
+            let order = if metric.higher_is_better() {
+                order
+            } else {
+                order.reverse()
+            };
+            match order {
+                Ordering::Greater => better += 1,
+                Ordering::Less => worse += 1,
+                Ordering::Equal => {}
+            }
+        }
+        Self {
+            common,
+            bilqr_better: better,
+            bilqr_worse: worse,
+            p_value: sign_test(better, worse),
+        }
+    }
+}
+
+/// Two-sided exact sign test: `min(1, 2 P(X ≤ min(k, n − k)))` for `X ~ Binomial(n, 1/2)`, with
+/// `n = better + worse` (ties dropped). Summed in log space, as `2⁻ⁿ` underflows past n = 1074.
+pub fn sign_test(better: usize, worse: usize) -> Option<f64> {
+    let n = better + worse;
+    if n == 0 {
+        return None;
+    }
+    let tail = better.min(worse);
+    // ln C(n, i) built up from ln C(n, 0) = 0.
+    let mut ln_choose = 0.0;
+    let mut ln_terms = Vec::with_capacity(tail + 1);
+    for i in 0..=tail {
+        if i > 0 {
+            ln_choose += ((n - i + 1) as f64).ln() - (i as f64).ln();
+        }
+        ln_terms.push(ln_choose - n as f64 * std::f64::consts::LN_2);
+    }
+    let largest = ln_terms.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let sum: f64 = ln_terms.iter().map(|t| (t - largest).exp()).sum();
+    Some((2.0 * (largest + sum.ln()).exp()).min(1.0))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sign_test_matches_hand_computed_binomial_tails() {
+        // n = 10, k = 2: 2 (1 + 10 + 45) / 1024.
+        assert!((sign_test(2, 8).unwrap() - 112.0 / 1024.0).abs() < 1e-15);
+        assert!((sign_test(8, 2).unwrap() - 112.0 / 1024.0).abs() < 1e-15);
+        assert_eq!(sign_test(5, 5), Some(1.0));
+        assert_eq!(sign_test(0, 0), None);
+        // n = 20, k = 0: 2 / 2^20.
+        assert!((sign_test(20, 0).unwrap() - 2f64.powi(-19)).abs() < 1e-20);
+        // Far past the underflow of 2^-n.
+        let p = sign_test(1000, 1000).unwrap();
+        assert!((0.9..=1.0).contains(&p), "{p}");
+        assert!(sign_test(1500, 0).unwrap() == 0.0 || sign_test(1500, 0).unwrap() < 1e-300);
+    }
+}

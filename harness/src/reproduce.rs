@@ -1,0 +1,264 @@
+//! `miac reproduce`: every cell of the paper's Tables I and II, the cart-pole upright block and the
+//! time-varying run of SPEC §5, each resumed from its per-seed files, then the two tables with
+//! the paired comparisons, the plots and the time-varying summary in one results folder.
+
+use std::io;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use thiserror::Error;
+
+use crate::config::{ConfigError, Experiment};
+use crate::persist::{Fingerprint, SeedFiles, StoreCounts, program_id};
+use crate::registry::Registry;
+use crate::report::{self, WriteError, remove_stale_temporaries, write_atomic};
+use crate::run::{ExperimentResults, RunError, RunOptions, run_resuming};
+use crate::{plots, tables};
+
+/// Where a cell's numbers go.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Role {
+    /// Table I, informative input design (SysID).
+    TableOne,
+    /// Table II, MIAC.
+    TableTwo,
+    /// The time-varying run of SPEC §5.
+    TimeVarying,
+}
+
+/// The experiment files, relative to the experiments folder, in the tables' order.
+pub const CELLS: [(&str, Role); 10] = [
+    ("table1/cartpole-full.toml", Role::TableOne),
+    ("table1/cartpole-partial.toml", Role::TableOne),
+    ("table1/aircraft-full.toml", Role::TableOne),
+    ("table1/aircraft-partial.toml", Role::TableOne),
+    ("table2/cartpole-full.toml", Role::TableTwo),
+    ("table2/cartpole-partial.toml", Role::TableTwo),
+    ("table2/aircraft-full.toml", Role::TableTwo),
+    ("table2/aircraft-partial.toml", Role::TableTwo),
+    ("table2/cartpole-upright-full.toml", Role::TableTwo),
+    ("time-varying.toml", Role::TimeVarying),
+];
+
+#[derive(Debug, Error)]
+pub enum LoadError {
+    #[error("cannot read {path}: {source}")]
+    Read { path: PathBuf, source: io::Error },
+    #[error("{path}: {source}")]
+    Config { path: PathBuf, source: ConfigError },
+}
+
+/// Reads and checks an experiment file; `seeds` replaces the file's seed count.
+pub fn load_experiment(
+    path: &Path,
+    registry: &Registry,
+    seeds: Option<u32>,
+) -> Result<Experiment, LoadError> {
+    let text = std::fs::read_to_string(path).map_err(|source| LoadError::Read {
+        path: path.to_owned(),
+        source,
+    })?;
+    let config = |source| LoadError::Config {
+        path: path.to_owned(),
+        source,
+    };
+    let mut experiment = Experiment::from_toml(&text, registry).map_err(config)?;
+    if let Some(seeds) = seeds {
+        experiment.set_seeds(seeds).map_err(config)?;
+    }
+    Ok(experiment)
+}
+
+/// Every cell of [`CELLS`], loaded from `experiments`.
+pub fn load_cells(
+    experiments: &Path,
+    registry: &Registry,
+    seeds: Option<u32>,
+) -> Result<Vec<(Role, Experiment)>, LoadError> {
+    CELLS
+        .iter()
+        .map(|(file, role)| {
+            Ok((
+                *role,
+                load_experiment(&experiments.join(file), registry, seeds)?,
+            ))
+        })
+        .collect()
+}
+
+#[derive(Debug, Clone)]
+pub struct ReproduceOptions {
+    pub experiments: PathBuf,
+    pub out: PathBuf,
+    /// Seeds `0..N` for every cell instead of each file's count.
+    pub seeds: Option<u32>,
+    pub threads: Option<usize>,
+    /// Progress bars on stderr.
+    pub progress: bool,
+}
+
+#[derive(Debug, Error)]
+pub enum ReproduceError {
+    #[error(transparent)]
+    Load(#[from] LoadError),
+    #[error("cannot fingerprint the running program: {0}")]
+    Program(io::Error),
+    #[error("{name}: {source}")]
+    Run { name: String, source: RunError },
+    #[error(transparent)]
+    Write(#[from] WriteError),
+    #[error(transparent)]
+    Plot(#[from] plots::PlotError),
+}
+
+pub struct CellResults {
+    pub role: Role,
+    pub experiment: Experiment,
+    pub results: ExperimentResults,
+    pub store: StoreCounts,
+}
+
+impl CellResults {
+    /// Rollouts of the solvers that apply to the cell.
+    pub fn rollouts(&self) -> usize {
+        self.results
+            .solvers
+            .iter()
+            .filter_map(|s| s.outcome.as_ref().ok())
+            .map(|s| s.seeds.len())
+            .sum()
+    }
+}
+
+pub struct Reproduction {
+    pub cells: Vec<CellResults>,
+    pub wall_time: Duration,
+    /// `table1.md`, `table2.md` and `time_varying.md`, for the terminal.
+    pub markdown: String,
+}
+
+impl Reproduction {
+    pub fn rollouts(&self) -> usize {
+        self.cells.iter().map(CellResults::rollouts).sum()
+    }
+
+    /// What the cells found in their per-seed files, added up.
+    pub fn store_counts(&self) -> StoreCounts {
+        self.cells
+            .iter()
+            .fold(StoreCounts::default(), |total, c| StoreCounts {
+                resumed: total.resumed + c.store.resumed,
+                stale: total.stale + c.store.stale,
+                corrupt: total.corrupt + c.store.corrupt,
+            })
+    }
+}
+
+/// Runs every cell and writes `out/<name>/` for each, then the tables and plots into `out/`.
+pub fn reproduce(
+    options: &ReproduceOptions,
+    registry: &Registry,
+) -> Result<Reproduction, ReproduceError> {
+    let started = Instant::now();
+    let program = program_id().map_err(ReproduceError::Program)?;
+    let run_options = RunOptions {
+        threads: options.threads,
+        progress: options.progress,
+    };
+    remove_stale_temporaries(&options.out)?;
+    let mut cells = Vec::with_capacity(CELLS.len());
+    for (role, experiment) in load_cells(&options.experiments, registry, options.seeds)? {
+        let dir = options.out.join(&experiment.name);
+        remove_stale_temporaries(&dir)?;
+        let store = SeedFiles::open(&dir, Fingerprint::of(&experiment, program))?;
+        let results =
+            run_resuming(&experiment, registry, &run_options, &store).map_err(|source| {
+                ReproduceError::Run {
+                    name: experiment.name.clone(),
+                    source,
+                }
+            })?;
+        report::write_outputs(&dir, &experiment, &results)?;
+        let cell = CellResults {
+            role,
+            experiment,
+            results,
+            store: store.counts(),
+        };
+        eprintln!("{}", cell_line(&cell));
+        cells.push(cell);
+    }
+    let markdown = write_tables(&options.out, &cells)?;
+    Ok(Reproduction {
+        cells,
+        wall_time: started.elapsed(),
+        markdown,
+    })
+}
+
+/// One line per cell on stderr: what ran, what was resumed, what was recomputed and why.
+fn cell_line(cell: &CellResults) -> String {
+    let StoreCounts {
+        resumed,
+        stale,
+        corrupt,
+    } = cell.store;
+    let mut line = format!(
+        "{}: {} rollouts ({resumed} resumed) in {:.1} s",
+        cell.experiment.name,
+        cell.rollouts(),
+        cell.results.wall_time.as_secs_f64()
+    );
+    if stale + corrupt > 0 {
+        line += &format!("; recomputed {stale} stale and {corrupt} corrupt per-seed files");
+    }
+    line
+}
+
+/// Writes the tables, plots and `time_varying.md`; returns the Markdown files, joined.
+fn write_tables(out: &Path, cells: &[CellResults]) -> Result<String, ReproduceError> {
+    let of = |role| -> Vec<&CellResults> { cells.iter().filter(|c| c.role == role).collect() };
+    let (one, two, varying) = (
+        of(Role::TableOne),
+        of(Role::TableTwo),
+        of(Role::TimeVarying),
+    );
+    let mut files = vec![
+        (
+            "table1.md".to_owned(),
+            tables::markdown(tables::TABLE_ONE, &one),
+        ),
+        (
+            "table1.tex".to_owned(),
+            tables::latex(tables::TABLE_ONE, &one),
+        ),
+        (
+            "table2.md".to_owned(),
+            tables::markdown(tables::TABLE_TWO, &two),
+        ),
+        (
+            "table2.tex".to_owned(),
+            tables::latex(tables::TABLE_TWO, &two),
+        ),
+    ];
+    for cell in &one {
+        files.push((
+            format!("log_p_over_time_{}.svg", cell.experiment.name),
+            plots::log_density_over_time(cell)?,
+        ));
+    }
+    for cell in &varying {
+        files.push(("time_varying.md".to_owned(), plots::tracking_markdown(cell)));
+        files.push(("time_varying.svg".to_owned(), plots::time_varying(cell)?));
+    }
+    let mut markdown = String::new();
+    for (name, text) in files {
+        if name.ends_with(".md") {
+            markdown += &text;
+            markdown.push('\n');
+        }
+        let path = out.join(name);
+        write_atomic(&path, text.as_bytes()).map_err(|source| WriteError { path, source })?;
+    }
+    Ok(markdown)
+}
