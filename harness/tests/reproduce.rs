@@ -1,0 +1,202 @@
+//! `miac reproduce` (issue 6): its results folder is byte-identical across runs and thread counts
+//! (timings.json excepted), and a run resumed after a kill, or from truncated, garbled, stale or
+//! missing per-seed files, ends with the bytes of a clean run.
+
+mod common;
+
+use std::collections::BTreeMap;
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::time::{Duration, Instant};
+
+use common::scratch_dir;
+
+const SEEDS: &str = "3";
+
+fn experiments() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments")
+}
+
+fn command(experiments: &Path, out: &Path, threads: &str) -> Command {
+    let mut command = Command::new(env!("CARGO_BIN_EXE_miac"));
+    command
+        .args(["reproduce", "--seeds", SEEDS, "--threads", threads])
+        .arg("--experiments")
+        .arg(experiments)
+        .arg("--out")
+        .arg(out);
+    command
+}
+
+/// Runs `miac reproduce` to the end; returns its stderr.
+fn reproduce(experiments: &Path, out: &Path, threads: &str) -> String {
+    let Output { status, stderr, .. } = command(experiments, out, threads).output().unwrap();
+    let stderr = String::from_utf8_lossy(&stderr).into_owned();
+    assert!(status.success(), "{stderr}");
+    stderr
+}
+
+/// Every file below `dir` but the timing files, by path relative to `dir`.
+fn tree(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
+    fn walk(root: &Path, dir: &Path, files: &mut BTreeMap<PathBuf, Vec<u8>>) {
+        for entry in fs::read_dir(dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.is_dir() {
+                walk(root, &path, files);
+            } else if path.file_name().unwrap() != "timings.json" {
+                let relative = path.strip_prefix(root).unwrap().to_owned();
+                files.insert(relative, fs::read(&path).unwrap());
+            }
+        }
+    }
+    let mut files = BTreeMap::new();
+    walk(dir, dir, &mut files);
+    files
+}
+
+fn assert_same_results(expected: &Path, got: &Path) {
+    let (expected, got) = (tree(expected), tree(got));
+    let differing: Vec<String> = expected
+        .keys()
+        .chain(got.keys())
+        .filter(|path| expected.get(*path) != got.get(*path))
+        .map(|path| path.display().to_string())
+        .collect();
+    assert!(differing.is_empty(), "files that differ: {differing:?}");
+}
+
+#[test]
+fn results_are_byte_identical_across_runs_and_thread_counts() {
+    let dir = scratch_dir("reproduce-determinism");
+    let runs = [("one", "1"), ("two", "2"), ("two-again", "2")];
+    for (name, threads) in runs {
+        reproduce(&experiments(), &dir.join(name), threads);
+    }
+    let files = tree(&dir.join("one"));
+    for expected in [
+        "table1.md",
+        "table1.tex",
+        "table2.md",
+        "table2.tex",
+        "time_varying.md",
+        "time_varying.svg",
+        "log_p_over_time_table1-aircraft-partial.svg",
+        "table2-cartpole-upright-full/summary.md",
+        "time-varying/seeds/bilqr/2.json",
+    ] {
+        assert!(
+            files.contains_key(Path::new(expected)),
+            "{expected} is missing"
+        );
+    }
+    for (name, _) in &runs[1..] {
+        assert_same_results(&dir.join("one"), &dir.join(name));
+    }
+}
+
+/// Replaces the first digit after `"theta_trace":` with another digit.
+fn garble(path: &Path) {
+    let mut text = fs::read_to_string(path).unwrap();
+    let at = text.find("\"theta_trace\":").unwrap();
+    let digit = at + text[at..].find(|c: char| c.is_ascii_digit()).unwrap();
+    let new = if &text[digit..=digit] == "7" {
+        "3"
+    } else {
+        "7"
+    };
+    text.replace_range(digit..=digit, new);
+    fs::write(path, text).unwrap();
+}
+
+#[test]
+fn resumed_runs_end_with_the_bytes_of_a_clean_run() {
+    let dir = scratch_dir("reproduce-resume");
+    let experiments = dir.join("experiments");
+    for table in ["table1", "table2"] {
+        fs::create_dir_all(experiments.join(table)).unwrap();
+        for entry in fs::read_dir(self::experiments().join(table)).unwrap() {
+            let path = entry.unwrap().path();
+            fs::copy(
+                &path,
+                experiments.join(table).join(path.file_name().unwrap()),
+            )
+            .unwrap();
+        }
+    }
+    fs::copy(
+        self::experiments().join("time-varying.toml"),
+        experiments.join("time-varying.toml"),
+    )
+    .unwrap();
+    let (clean, resumed) = (dir.join("clean"), dir.join("resumed"));
+    reproduce(&experiments, &clean, "2");
+
+    // Killed part-way: once the fourth cell has begun to write its seeds.
+    let mut child = command(&experiments, &resumed, "2")
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let started = Instant::now();
+    let fourth = resumed.join("table1-aircraft-partial").join("seeds");
+    while !fourth.exists() && started.elapsed() < Duration::from_secs(120) {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let stderr = reproduce(&experiments, &resumed, "2");
+    assert!(
+        stderr.contains("table1-cartpole-full: 9 rollouts (9 resumed)"),
+        "{stderr}"
+    );
+    assert_same_results(&clean, &resumed);
+
+    // Truncated, garbled, from another cell, missing, and a temporary file of a killed write.
+    let seed_file = |cell: &str, solver: &str, seed: u32| {
+        resumed
+            .join(cell)
+            .join("seeds")
+            .join(solver)
+            .join(format!("{seed}.json"))
+    };
+    let truncated = seed_file("table1-cartpole-full", "bilqr", 0);
+    let text = fs::read(&truncated).unwrap();
+    fs::write(&truncated, &text[..text.len() / 2]).unwrap();
+    garble(&seed_file("table2-aircraft-full", "mpc+ekf", 1));
+    fs::copy(
+        seed_file("table1-cartpole-full", "random+ekf", 2),
+        seed_file("table2-cartpole-full", "random+ekf", 2),
+    )
+    .unwrap();
+    fs::remove_file(seed_file("time-varying", "bilqr", 1)).unwrap();
+    let temporary = seed_file("table1-cartpole-full", "bilqr", 1).with_file_name(".1.json.1.tmp");
+    fs::write(&temporary, "{").unwrap();
+    let stderr = reproduce(&experiments, &resumed, "2");
+    for line in [
+        "table1-cartpole-full: 9 rollouts (8 resumed) in",
+        "recomputed 0 stale and 1 corrupt",
+        "table2-cartpole-full: 12 rollouts (11 resumed) in",
+        "recomputed 1 stale and 0 corrupt",
+        "time-varying: 6 rollouts (5 resumed) in",
+    ] {
+        assert!(stderr.contains(line), "{line:?} not in {stderr}");
+    }
+    assert!(!temporary.exists());
+    assert_same_results(&clean, &resumed);
+
+    // A changed experiment makes its cell's files stale: they are recomputed, not trusted.
+    let file = experiments.join("table1").join("cartpole-full.toml");
+    let text = fs::read_to_string(&file).unwrap() + "\n[bilqr]\ntolerance = 0.01\n";
+    fs::write(&file, text).unwrap();
+    let stderr = reproduce(&experiments, &resumed, "2");
+    assert!(
+        stderr.contains("table1-cartpole-full: 9 rollouts (0 resumed)")
+            && stderr.contains("recomputed 9 stale"),
+        "{stderr}"
+    );
+    let changed = dir.join("changed");
+    reproduce(&experiments, &changed, "2");
+    assert_same_results(&changed, &resumed);
+    let seeds_json = |run: &Path| fs::read(run.join("table1-cartpole-full").join("seeds.json"));
+    assert_ne!(seeds_json(&clean).unwrap(), seeds_json(&changed).unwrap());
+}
