@@ -146,7 +146,7 @@ fn comparisons<'a>(
     rows
 }
 
-/// `p` with two significant digits.
+/// `p` with three decimals, or two significant digits below 1e-3.
 fn p_value(p: Option<f64>) -> String {
     match p {
         None => "–".to_owned(),
@@ -171,11 +171,14 @@ fn failures(cells: &[&CellResults]) -> Vec<String> {
                     .push(format!("{seed} (step {})", failure.step));
             }
             for (reason, seeds) in by_reason {
+                let count = match seeds.len() {
+                    1 => "1 seed".to_owned(),
+                    n => format!("{n} seeds"),
+                };
                 lines.push(format!(
-                    "- {} · {} · {reason}: {} seeds: {}",
+                    "- {} · {} · {reason}: {count}: {}",
                     cell.experiment.name,
                     solver.solver,
-                    seeds.len(),
                     seeds.join(", ")
                 ));
             }
