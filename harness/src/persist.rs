@@ -23,15 +23,27 @@ pub const SCHEMA: u32 = 1;
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Fingerprint(u64);
 
+/// A hash of the running executable: results of another build of the code are recomputed,
+/// never trusted, since the experiment file alone cannot tell a changed planner.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ProgramId(u64);
+
+impl ProgramId {
+    pub fn of_running_executable() -> io::Result<Self> {
+        let exe = std::env::current_exe()?;
+        Ok(Self(fnv1a64(&fs::read(exe)?)))
+    }
+}
+
 impl Fingerprint {
-    /// `program` identifies the code (see [`program_id`]); the rest comes from the experiment.
-    pub fn of(experiment: &Experiment, program: u64) -> Self {
+    pub fn of(experiment: &Experiment, program: ProgramId) -> Self {
         let cell = &experiment.cell;
         // Debug output of the parsed settings, not the file's text: comments, key order and
         // spelling of numbers do not matter, every value that reaches the rollout does.
         let description = format!(
-            "schema {SCHEMA}\nprogram {program:016x}\n{:?} {:?} {:?}\n{:?}\n{:?}\n{:?}\n\
+            "schema {SCHEMA}\nprogram {:016x}\n{:?} {:?} {:?}\n{:?}\n{:?}\n{:?}\n\
              steps {}\njumps {:?}\nstreams {:?}",
+            program.0,
             experiment.domain,
             experiment.observability,
             cell.task,
@@ -48,13 +60,6 @@ impl Fingerprint {
     fn hex(self) -> String {
         format!("{:016x}", self.0)
     }
-}
-
-/// A hash of the running executable: results of another build of the code are recomputed,
-/// never trusted, since the experiment file alone cannot tell a changed planner.
-pub fn program_id() -> io::Result<u64> {
-    let exe = std::env::current_exe()?;
-    Ok(fnv1a64(&fs::read(exe)?))
 }
 
 /// One seed of one solver on disk.

@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 use thiserror::Error;
 
 use crate::config::{ConfigError, Experiment};
-use crate::persist::{Fingerprint, SeedFiles, StoreCounts, program_id};
+use crate::persist::{Fingerprint, ProgramId, SeedFiles, StoreCounts};
 use crate::registry::Registry;
 use crate::report::{self, WriteError, remove_stale_temporaries, write_atomic};
 use crate::run::{ExperimentResults, RunError, RunOptions, run_resuming};
@@ -160,7 +160,7 @@ pub fn reproduce(
     registry: &Registry,
 ) -> Result<Reproduction, ReproduceError> {
     let started = Instant::now();
-    let program = program_id().map_err(ReproduceError::Program)?;
+    let program = ProgramId::of_running_executable().map_err(ReproduceError::Program)?;
     let run_options = RunOptions {
         threads: options.threads,
         progress: options.progress,
