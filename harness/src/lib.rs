@@ -6,12 +6,18 @@
 pub use {domains, solvers};
 
 pub mod config;
+pub mod fixtures;
+pub mod paired;
+pub mod persist;
+pub mod plots;
 pub mod registry;
 pub mod report;
+pub mod reproduce;
 pub mod rollout;
 pub mod run;
 pub mod score;
 pub mod streams;
+pub mod tables;
 
 pub use config::{ConfigError, Experiment, Task};
 pub use registry::{NotApplicable, PlannerSettings, Registry, Solver, SolverContext, SolverEntry};
@@ -19,8 +25,11 @@ pub use rollout::{
     Cell, Failure, FailureKind, NoObserver, ParameterJump, Rollout, RolloutObserver, StepRecord,
     rollout,
 };
-pub use run::{ExperimentResults, RunError, RunOptions, ScoredSolver, SolverResults, run};
+pub use run::{
+    ExperimentResults, NoStore, RunError, RunOptions, ScoredSolver, SeedStore, SolverResults, run,
+    run_resuming,
+};
 pub use score::{
-    DIVERGENCE_THRESHOLD, FinalMetrics, MeanSe, SeedOutcome, SeedScore, SolverSummary,
+    DIVERGENCE_THRESHOLD, FinalMetrics, MeanSe, SeedOutcome, SeedScore, SolverSummary, ThetaStep,
 };
 pub use streams::{Purpose, Seed, SeedStreams, StreamKey};
