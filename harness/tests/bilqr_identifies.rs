@@ -4,32 +4,8 @@
 mod common;
 
 use common::experiment;
+use harness::paired::sign_test;
 use harness::{Registry, RunOptions, SeedOutcome, run};
-
-/// Two-sided exact sign test: the probability of a split at least as uneven as `wins` of `n`
-/// under a fair coin.
-fn sign_test_p(wins: usize, n: usize) -> f64 {
-    let k = wins.max(n - wins);
-    let ln_choose = |i: usize| -> f64 {
-        (1..=i)
-            .map(|j| ((n - i + j) as f64).ln() - (j as f64).ln())
-            .sum()
-    };
-    let tail: f64 = (k..=n)
-        .map(|i| (ln_choose(i) - n as f64 * 2f64.ln()).exp())
-        .sum();
-    (2.0 * tail).min(1.0)
-}
-
-#[test]
-fn sign_test_matches_hand_computed_values() {
-    // 10 of 10: 2 / 1024; 5 of 10: certain.
-    assert!((sign_test_p(10, 10) - 2.0 / 1024.0).abs() < 1e-15);
-    assert!((sign_test_p(0, 10) - 2.0 / 1024.0).abs() < 1e-15);
-    assert_eq!(sign_test_p(5, 10), 1.0);
-    // 8 of 10: 2 (45 + 10 + 1) / 1024.
-    assert!((sign_test_p(8, 10) - 112.0 / 1024.0).abs() < 1e-14);
-}
 
 #[test]
 fn bilqr_identifies_aircraft_better_than_random_inputs() {
@@ -61,8 +37,9 @@ fn bilqr_identifies_aircraft_better_than_random_inputs() {
         .filter_map(|(b, r)| Some(((*b)?, (*r)?)))
         .collect();
     let wins = pairs.iter().filter(|(b, r)| b < r).count();
+    let losses = pairs.iter().filter(|(b, r)| b > r).count();
     let mean = |f: fn(&(f64, f64)) -> f64| pairs.iter().map(f).sum::<f64>() / pairs.len() as f64;
-    let p = sign_test_p(wins, pairs.len());
+    let p = sign_test(wins, losses).unwrap();
     println!(
         "aircraft-full SysID: tr(Σθθ) BiLQR {:.3} vs Random {:.3}; BiLQR lower on {wins} of {} seeds, p = {p:.2e}",
         mean(|p| p.0),
