@@ -70,7 +70,6 @@ fn recording_overhead(c: &mut Criterion) {
     let options = RecordOptions {
         dir: std::env::temp_dir().join(format!("miac-bench-recording-{}", std::process::id())),
         seeds: None,
-        experiment_text: EXPERIMENT.to_owned(),
     };
     let recorder = Recorder::new(&experiment, &options, |warning| panic!("{warning}"));
     let plain = || {

@@ -55,6 +55,8 @@ pub struct Experiment {
     pub solvers: Vec<String>,
     pub seeds: u32,
     pub cell: Cell,
+    /// The file as written, for the record (recordings store it); `seeds` may override its count.
+    pub source: String,
 }
 
 #[derive(Deserialize)]
@@ -143,6 +145,7 @@ impl Experiment {
             observability: file.observability,
             solvers: file.solvers,
             seeds: 0,
+            source: text.to_owned(),
             cell: Cell {
                 plant: Arc::from(plant),
                 task: file.task,

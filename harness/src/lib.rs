@@ -6,13 +6,19 @@
 pub use {domains, solvers};
 
 pub mod config;
+pub mod fixtures;
+pub mod paired;
+pub mod persist;
+pub mod plots;
 pub mod record;
 pub mod registry;
 pub mod report;
+pub mod reproduce;
 pub mod rollout;
 pub mod run;
 pub mod score;
 pub mod streams;
+pub mod tables;
 
 pub use config::{ConfigError, Experiment, Task};
 pub use record::{RecordOptions, Recorder, RecordingReport, SeedList};
@@ -21,8 +27,11 @@ pub use rollout::{
     Cell, Failure, FailureKind, NoObserver, ParameterJump, Rollout, RolloutObserver, StepRecord,
     rollout,
 };
-pub use run::{ExperimentResults, RunError, RunOptions, ScoredSolver, SolverResults, run};
+pub use run::{
+    ExperimentResults, NoStore, RunError, RunOptions, ScoredSolver, SeedStore, SolverResults, run,
+    run_resuming,
+};
 pub use score::{
-    DIVERGENCE_THRESHOLD, FinalMetrics, MeanSe, SeedOutcome, SeedScore, SolverSummary,
+    DIVERGENCE_THRESHOLD, FinalMetrics, MeanSe, SeedOutcome, SeedScore, SolverSummary, ThetaStep,
 };
 pub use streams::{Purpose, Seed, SeedStreams, StreamKey};

@@ -1,5 +1,6 @@
 //! Runs an experiment: every (solver, seed) rollout of its cell, in parallel with rayon, collected
-//! in (solver, seed) order so that the results never depend on the thread count (SPEC §5). The
+//! in (solver, seed) order so that the results never depend on the thread count (SPEC §5). A
+//! [`SeedStore`] may supply seeds an earlier run finished and keep each seed as it finishes. The
 //! solvers of a seed run side by side, so a seed's recording is open only while they run.
 
 use std::time::{Duration, Instant};
@@ -11,6 +12,7 @@ use thiserror::Error;
 use crate::config::Experiment;
 use crate::record::{RecordOptions, Recorder, RecordingReport};
 use crate::registry::{NotApplicable, Registry};
+use crate::report::WriteError;
 use crate::rollout::{NoObserver, RolloutObserver, rollout};
 use crate::score::{SeedScore, SolverSummary, score_rollout};
 use crate::streams::Seed;
@@ -30,6 +32,28 @@ pub enum RunError {
     UnknownSolver(#[from] domains::UnknownName),
     #[error("cannot start {threads} threads: {message}")]
     ThreadPool { threads: usize, message: String },
+    #[error(transparent)]
+    Store(#[from] WriteError),
+}
+
+/// Where a run finds the seeds an earlier run finished, and keeps those it finishes.
+pub trait SeedStore: Sync {
+    /// The stored score of `seed`, if there is one that can be trusted.
+    fn load(&self, solver: &str, seed: Seed) -> Option<SeedScore>;
+    fn save(&self, solver: &str, seed: Seed, score: &SeedScore) -> Result<(), WriteError>;
+}
+
+/// The store of runs that keep nothing.
+pub struct NoStore;
+
+impl SeedStore for NoStore {
+    fn load(&self, _solver: &str, _seed: Seed) -> Option<SeedScore> {
+        None
+    }
+
+    fn save(&self, _solver: &str, _seed: Seed, _score: &SeedScore) -> Result<(), WriteError> {
+        Ok(())
+    }
 }
 
 /// The seeds of a solver that applies to the cell.
@@ -37,8 +61,9 @@ pub enum RunError {
 pub struct ScoredSolver {
     pub seeds: Vec<SeedScore>,
     pub summary: SolverSummary,
-    /// Planning wall time of each seed, in seed order; reported apart from the results.
-    pub planning_time: Vec<Duration>,
+    /// Planning wall time of each seed, in seed order; reported apart from the results. `None`
+    /// for a seed read back from a [`SeedStore`].
+    pub planning_time: Vec<Option<Duration>>,
 }
 
 #[derive(Debug, Clone)]
@@ -61,6 +86,16 @@ pub fn run(
     registry: &Registry,
     options: &RunOptions,
 ) -> Result<ExperimentResults, RunError> {
+    run_resuming(experiment, registry, options, &NoStore)
+}
+
+/// [`run`], taking the seeds `store` has and saving each other seed as soon as it is scored.
+pub fn run_resuming(
+    experiment: &Experiment,
+    registry: &Registry,
+    options: &RunOptions,
+    store: &dyn SeedStore,
+) -> Result<ExperimentResults, RunError> {
     let entries = experiment
         .solvers
         .iter()
@@ -82,29 +117,59 @@ pub fn run(
         })
     });
     let started = Instant::now();
-    let run_all = || -> Vec<Vec<_>> {
+    let run_all = || -> Result<Vec<Vec<_>>, WriteError> {
         (0..seeds)
             .into_par_iter()
             .map(|seed| {
                 let seed = Seed(seed);
-                let recording = recorder.as_ref().and_then(|r| r.open(seed));
+                // A seed to record whose recording is missing, or whose stored scores are not all
+                // there, runs every solver, so that its recording is complete.
+                let wanted = recorder.as_ref().filter(|r| r.selects(seed));
+                let mut stored: Vec<Option<SeedScore>> = entries
+                    .iter()
+                    .map(|entry| match wanted {
+                        Some(r) if !r.path_of(seed).exists() => None,
+                        _ => store.load(entry.name(), seed),
+                    })
+                    .collect();
+                let recording = wanted
+                    .filter(|_| stored.iter().any(Option::is_none))
+                    .and_then(|r| r.open(seed));
+                if recording.is_some() {
+                    stored.fill(None);
+                }
                 let per_solver = entries
                     .par_iter()
-                    .map(|entry| {
-                        let mut solver_recorder =
-                            recording.as_ref().map(|r| r.solver(entry.name()));
-                        let observer: &mut dyn RolloutObserver = match &mut solver_recorder {
-                            Some(solver_recorder) => solver_recorder,
-                            None => &mut NoObserver,
+                    .zip(stored)
+                    .map(|(entry, stored)| {
+                        let done = match stored {
+                            Some(score) => Ok((score, None)),
+                            None => {
+                                let mut solver_recorder =
+                                    recording.as_ref().map(|r| r.solver(entry.name()));
+                                let observer: &mut dyn RolloutObserver = match &mut solver_recorder
+                                {
+                                    Some(solver_recorder) => solver_recorder,
+                                    None => &mut NoObserver,
+                                };
+                                let done = rollout(&experiment.cell, entry, seed, observer);
+                                if let Some(solver_recorder) = solver_recorder {
+                                    solver_recorder.finish(&done);
+                                }
+                                match done {
+                                    Ok(r) => {
+                                        let score = score_rollout(&experiment.cell, &r);
+                                        store.save(entry.name(), seed, &score)?;
+                                        Ok((score, Some(r.planning_time)))
+                                    }
+                                    Err(not_applicable) => Err(not_applicable),
+                                }
+                            }
                         };
-                        let done = rollout(&experiment.cell, entry, seed, observer);
-                        if let Some(solver_recorder) = solver_recorder {
-                            solver_recorder.finish(&done);
-                        }
                         progress.inc(1);
-                        done.map(|r| (score_rollout(&experiment.cell, &r), r.planning_time))
+                        Ok(done)
                     })
-                    .collect::<Vec<_>>();
+                    .collect::<Result<Vec<_>, WriteError>>();
                 if let Some(recording) = recording {
                     recording.close();
                 }
@@ -122,7 +187,7 @@ pub fn run(
                 message: e.to_string(),
             })?
             .install(run_all),
-    };
+    }?;
     progress.finish_and_clear();
     // Seed-major rows to one column per solver, in seed order.
     let mut by_solver: Vec<Vec<_>> = entries.iter().map(|_| Vec::new()).collect();

@@ -176,7 +176,6 @@ fn record_seed_zero(
     let options = RecordOptions {
         dir: recordings_dir(name),
         seeds: None,
-        experiment_text: text.to_owned(),
     };
     let warnings = Mutex::new(Vec::new());
     let recorder = Recorder::new(&experiment, &options, |w| {
@@ -497,7 +496,6 @@ fn a_full_disk_stops_recording_with_one_warning_and_the_same_results() {
     let record = RecordOptions {
         dir: scratch_dir("recording-full-disk"),
         seeds: None,
-        experiment_text: text.clone(),
     };
     let warnings = Mutex::new(Vec::new());
     let recorder = Recorder::new(&experiment, &record, |w| {

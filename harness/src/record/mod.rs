@@ -32,8 +32,6 @@ pub struct RecordOptions {
     pub dir: PathBuf,
     /// `None` records every seed of the run.
     pub seeds: Option<SeedList>,
-    /// The experiment file as written; every recording stores it.
-    pub experiment_text: String,
 }
 
 /// The recordings of a run, and why recording stopped if it did.
@@ -79,10 +77,15 @@ impl<'a> Recorder<'a> {
             .join(format!("{}-seed-{}.rrd", self.experiment.name, seed.0))
     }
 
+    /// Whether `seed` is to be recorded: it is selected and recording has not stopped.
+    pub fn selects(&self, seed: Seed) -> bool {
+        let selected = self.options.seeds.as_ref().is_none_or(|s| s.contains(seed));
+        selected && self.stopped.get().is_none()
+    }
+
     /// Starts the recording of `seed`; `None` if the seed is not selected or recording stopped.
     pub fn open(&self, seed: Seed) -> Option<SeedRecording<'_>> {
-        let selected = self.options.seeds.as_ref().is_none_or(|s| s.contains(seed));
-        if !selected || self.stopped.get().is_some() {
+        if !self.selects(seed) {
             return None;
         }
         let path = self.path_of(seed);
@@ -127,7 +130,7 @@ impl<'a> Recorder<'a> {
             &recording.stream,
             &self.experiment.name,
             seed,
-            &self.options.experiment_text,
+            &self.experiment.source,
         );
         Some(recording)
     }
