@@ -205,10 +205,13 @@ fn execute(command: Command) -> Result<(), CliError> {
             let seconds = done.wall_time.as_secs_f64();
             let counts = done.store_counts();
             println!(
-                "{} rollouts ({} resumed from per-seed files) in {seconds:.1} s: {:.1} seeds/s. \
-                 Results in {}/",
+                "{} seeds of {} cells, {} rollouts ({} resumed from per-seed files), in \
+                 {seconds:.1} s: {:.1} seeds/s, {:.1} rollouts/s. Results in {}/",
+                done.seeds(),
+                done.cells.len(),
                 done.rollouts(),
                 counts.resumed,
+                done.seeds() as f64 / seconds,
                 done.rollouts() as f64 / seconds,
                 options.out.display()
             );

@@ -145,6 +145,14 @@ impl Reproduction {
         self.cells.iter().map(CellResults::rollouts).sum()
     }
 
+    /// (cell, seed) pairs: each is one truth and noise that every solver of its cell ran on.
+    pub fn seeds(&self) -> u64 {
+        self.cells
+            .iter()
+            .map(|c| u64::from(c.experiment.seeds))
+            .sum()
+    }
+
     /// What the cells found in their per-seed files, added up.
     pub fn store_counts(&self) -> StoreCounts {
         self.cells
