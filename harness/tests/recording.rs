@@ -399,6 +399,30 @@ fn cartpole_is_drawn_from_the_true_state_and_the_belief_mean() {
     assert!(status.starts_with("not applicable"), "{status}");
 }
 
+#[test]
+fn mpc_records_its_predicted_mean_but_no_predicted_covariance() {
+    const STEPS: usize = 3;
+    let text = short_experiment("aircraft", "full", &["mpc+ekf"], 1, STEPS);
+    let (path, rollouts) = record_seed_zero("aircraft-mpc", &text);
+    let recording = Decoded::read(&path);
+    let mpc = rollouts["mpc+ekf"].as_ref().unwrap();
+    let predicted = |group| entity(&["mpc+ekf", "plan", "predicted", group]);
+    assert!(!recording.rows.contains_key(&predicted("theta_trace")));
+    let states = recording.temporal(&predicted("state"));
+    let thetas = recording.temporal(&predicted("theta"));
+    assert_eq!((states.len(), thetas.len()), (STEPS, STEPS));
+    let x0_means = recording.series(&entity(&["mpc+ekf", "state", "x0"]), 1);
+    for t in 0..STEPS {
+        assert_eq!((states[t].strips.len(), thetas[t].strips.len()), (4, 8));
+        let start = [(t as f64 * 0.1) as f32, x0_means[t] as f32];
+        assert_eq!(states[t].strips[0][0], start, "step {t}");
+        // Certainty equivalence: θ stays at the mean it was planned with over the horizon.
+        let theta = &thetas[t].strips[7];
+        assert!(theta.iter().all(|p| p[1] == theta[0][1]), "step {t}");
+    }
+    assert_eq!(mpc.steps.len(), STEPS);
+}
+
 fn miac(args: &[&str]) -> std::process::Output {
     Command::new(env!("CARGO_BIN_EXE_miac"))
         .args(args)

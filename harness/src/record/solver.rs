@@ -399,7 +399,9 @@ impl<'s> SolverRecorder<'s> {
                     strip_style(PLAN, 1.5).with_labels(names.iter().map(|(_, n)| n.clone()));
                 self.log(path, &fixed, &style);
             }
-            self.log(&self.paths.predicted_trace, &fixed, &strip_style(PLAN, 1.5));
+            if !predicted.theta_traces.is_empty() {
+                self.log(&self.paths.predicted_trace, &fixed, &strip_style(PLAN, 1.5));
+            }
         }
         // x is the time in seconds of each predicted point, so the strips line up with `time`.
         let strip = |values: &mut dyn Iterator<Item = f64>| -> Vec<[f32; 2]> {
@@ -415,8 +417,11 @@ impl<'s> SolverRecorder<'s> {
         let n = nx + labels.thetas.len();
         self.log(&self.paths.predicted_states, &at, &entries(0..nx));
         self.log(&self.paths.predicted_thetas, &at, &entries(nx..n));
-        let traces = LineStrips2D::new([strip(&mut predicted.theta_traces.iter().copied())]);
-        self.log(&self.paths.predicted_trace, &at, &traces);
+        // Certainty-equivalent planners (MPC) predict the mean but no covariance.
+        if !predicted.theta_traces.is_empty() {
+            let traces = LineStrips2D::new([strip(&mut predicted.theta_traces.iter().copied())]);
+            self.log(&self.paths.predicted_trace, &at, &traces);
+        }
     }
 }
 
