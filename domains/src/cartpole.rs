@@ -140,11 +140,12 @@ impl Plant for CartPole {
         fx[(1, 3)] = DT;
         ftheta.fill(0.0);
         let u = accelerations_args(x, theta, a);
-        for row in 0..2 {
-            let (_, grad) = gradient(
-                |u: SVector<DualSVec64<4>, 4>| accelerations(u[0], u[1], u[2], u[3])[row],
-                &u,
-            );
+        // Both accelerations from one evaluation.
+        let rows = gradient(
+            |u: SVector<DualSVec64<4>, 4>| accelerations(u[0], u[1], u[2], u[3]),
+            &u,
+        );
+        for (row, (_, grad)) in rows.iter().enumerate() {
             fx[(2 + row, ANGLE)] = DT * grad[0];
             fx[(2 + row, 3)] += DT * grad[1];
             ftheta[(2 + row, 0)] = DT * grad[2];
@@ -161,11 +162,11 @@ impl Plant for CartPole {
     fn dynamics_hessians(&self, x: &[f64], theta: &[f64], a: &[f64], out: &mut [DMatrix<f64>]) {
         fill_zero(out);
         let u = accelerations_args(x, theta, a);
-        for row in 0..2 {
-            let (_, _, hess) = hessian(
-                |u: SVector<Dual2SVec64<4>, 4>| accelerations(u[0], u[1], u[2], u[3])[row],
-                &u,
-            );
+        let rows = hessian(
+            |u: SVector<Dual2SVec64<4>, 4>| accelerations(u[0], u[1], u[2], u[3]),
+            &u,
+        );
+        for (row, (_, _, hess)) in rows.iter().enumerate() {
             for (i, zi) in U_IN_Z.iter().enumerate() {
                 for (j, zj) in U_IN_Z.iter().enumerate() {
                     out[2 + row][(*zi, *zj)] = DT * hess[(i, j)];
