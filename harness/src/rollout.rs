@@ -116,6 +116,9 @@ enum EstimatorErrorDef {
 
 /// Watches a rollout step by step (e.g. a recorder) without the loop knowing what it does.
 pub trait RolloutObserver {
+    /// Called once before step 0, with the true initial state and parameters and the estimator's
+    /// initial belief; not called for a solver that does not apply to the cell.
+    fn on_start(&mut self, _state: &DVector<f64>, _theta: &DVector<f64>, _belief: &Belief) {}
     /// Called after step `record.t`, with the estimator's updated belief and the plan applied.
     fn on_step(&mut self, _record: &StepRecord, _belief: &Belief, _plan: &Plan) {}
 }
@@ -221,6 +224,8 @@ impl Episode<'_> {
         let observation_noise = zero_mean(&spec.observation_noise);
         let mut state = rollout.initial_state.clone();
         let mut theta = rollout.initial_theta.clone();
+        self.observer
+            .on_start(&state, &theta, self.estimator.belief());
         for t in 0..self.cell.steps {
             let fail = |kind| Failure { step: t, kind };
             let started = Instant::now();

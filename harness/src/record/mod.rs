@@ -9,7 +9,6 @@ use std::io::{Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
 use std::sync::{Mutex, OnceLock};
 
-use nalgebra::DVector;
 use rerun::external::re_log_encoding::{Decodable, StreamFooter};
 use rerun::{RecordingStream, RecordingStreamBuilder};
 
@@ -17,7 +16,7 @@ pub use seed_list::{SeedList, SeedListError};
 pub use solver::SolverRecorder;
 
 use crate::config::Experiment;
-use crate::streams::{Purpose, Seed};
+use crate::streams::Seed;
 use solver::Layout;
 
 /// The viewer that reads these files: `pip install rerun-sdk==0.36.3` (the `rerun` crate's
@@ -111,20 +110,12 @@ impl<'a> Recorder<'a> {
                 return None;
             }
         };
-        let cell = &self.experiment.cell;
-        // The seed's truth stream fixes the initial truth for every solver (common random
-        // numbers), so the recording draws it once here, exactly as each rollout will.
-        let (state, theta) = cell
-            .plant
-            .sample_truth(&mut cell.streams.rng(seed, Purpose::Truth));
         let recording = SeedRecording {
             recorder: self,
             stream,
             seed,
             partial,
             path,
-            initial_state: state,
-            initial_theta: theta,
         };
         self.layout.log_experiment(
             &recording.stream,
@@ -162,20 +153,12 @@ pub struct SeedRecording<'r> {
     seed: Seed,
     partial: PathBuf,
     path: PathBuf,
-    initial_state: DVector<f64>,
-    initial_theta: DVector<f64>,
 }
 
 impl SeedRecording<'_> {
     /// The observer of solver `name`'s rollout on this seed.
     pub fn solver(&self, name: &str) -> SolverRecorder<'_> {
-        SolverRecorder::new(
-            &self.stream,
-            &self.recorder.layout,
-            name,
-            &self.initial_state,
-            &self.initial_theta,
-        )
+        SolverRecorder::new(&self.stream, &self.recorder.layout, name)
     }
 
     /// Writes the footer, checks it and gives the file its final name.

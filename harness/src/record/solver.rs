@@ -25,10 +25,9 @@ const PLAN: [u8; 3] = [170, 60, 200];
 const POLE_LENGTH: f64 = 1.0;
 const CART_HALF_SIZE: [f32; 2] = [0.2, 0.1];
 
-/// What a recording needs to know of the cell: names, the time step, the prior and the bounds.
+/// What a recording needs to know of the cell: names, the time step and the bounds.
 pub(super) struct Layout {
     labels: Labels,
-    prior: Belief,
     lower: DVector<f64>,
     upper: DVector<f64>,
 }
@@ -82,7 +81,6 @@ impl Layout {
         let spec = experiment.cell.plant.spec();
         Self {
             labels: Labels::of(experiment.domain),
-            prior: Belief::from_prior(&spec.prior, spec.dims.nx),
             lower: spec.bounds.lower.clone(),
             upper: spec.bounds.upper.clone(),
         }
@@ -210,46 +208,29 @@ fn strip_style(colour: [u8; 3], radius: f32) -> LineStrips2D {
 pub struct SolverRecorder<'s> {
     stream: &'s RecordingStream,
     layout: &'s Layout,
-    initial_state: &'s DVector<f64>,
-    initial_theta: &'s DVector<f64>,
     paths: Paths,
-    /// The styling and step 0 go out with the first step, so a solver that does not apply to the
-    /// cell leaves nothing but its status.
-    started: bool,
     /// Whether the predicted horizon's styling went out.
     predicting: bool,
 }
 
 impl<'s> SolverRecorder<'s> {
-    pub(super) fn new(
-        stream: &'s RecordingStream,
-        layout: &'s Layout,
-        solver: &str,
-        initial_state: &'s DVector<f64>,
-        initial_theta: &'s DVector<f64>,
-    ) -> Self {
+    pub(super) fn new(stream: &'s RecordingStream, layout: &'s Layout, solver: &str) -> Self {
         Self {
             stream,
             layout,
-            initial_state,
-            initial_theta,
             paths: Paths::new(solver, layout),
-            started: false,
             predicting: false,
         }
     }
 
     /// Logs how the rollout ended, as a static document at `/<solver>/status`.
-    pub fn finish(mut self, outcome: &Result<Rollout, NotApplicable>) {
+    pub fn finish(self, outcome: &Result<Rollout, NotApplicable>) {
         let status = match outcome {
             Err(reason) => format!("not applicable: {reason}"),
-            Ok(rollout) => {
-                self.start();
-                match &rollout.failure {
-                    None => format!("completed {} steps", rollout.steps.len()),
-                    Some(failure) => format!("failed at {failure}"),
-                }
-            }
+            Ok(rollout) => match &rollout.failure {
+                None => format!("completed {} steps", rollout.steps.len()),
+                Some(failure) => format!("failed at {failure}"),
+            },
         };
         self.log(
             &self.paths.status,
@@ -260,26 +241,6 @@ impl<'s> SolverRecorder<'s> {
 
     fn log(&self, path: &EntityPath, at: &TimePoint, data: &impl AsComponents) {
         row(self.stream, path, at, data);
-    }
-
-    fn start(&mut self) {
-        if std::mem::replace(&mut self.started, true) {
-            return;
-        }
-        self.log_styles();
-        let prior = &self.layout.prior;
-        let variance = prior.cov.diagonal();
-        self.log_slice(
-            &self.layout.at(0),
-            &Slice {
-                state: self.initial_state.as_slice(),
-                theta: self.initial_theta.as_slice(),
-                mean: prior.mean.as_slice(),
-                variance: variance.as_slice(),
-                trace: prior.theta_trace(),
-                log_p: prior.theta_log_density(self.initial_theta.as_slice()).ok(),
-            },
-        );
     }
 
     fn log_styles(&self) {
@@ -426,8 +387,25 @@ impl<'s> SolverRecorder<'s> {
 }
 
 impl RolloutObserver for SolverRecorder<'_> {
+    /// Styling and time 0 go out here, so a solver that does not apply to the cell leaves nothing
+    /// but its status.
+    fn on_start(&mut self, state: &DVector<f64>, theta: &DVector<f64>, belief: &Belief) {
+        self.log_styles();
+        let variance = belief.cov.diagonal();
+        self.log_slice(
+            &self.layout.at(0),
+            &Slice {
+                state: state.as_slice(),
+                theta: theta.as_slice(),
+                mean: belief.mean.as_slice(),
+                variance: variance.as_slice(),
+                trace: belief.theta_trace(),
+                log_p: belief.theta_log_density(theta.as_slice()).ok(),
+            },
+        );
+    }
+
     fn on_step(&mut self, record: &StepRecord, _belief: &Belief, plan: &Plan) {
-        self.start();
         self.log_plan(record.t, &plan.action, &plan.report);
         self.log_slice(
             &self.layout.at(record.t + 1),
