@@ -10,8 +10,8 @@ use rayon::prelude::*;
 use thiserror::Error;
 
 use crate::config::Experiment;
-use crate::record::{RecordOptions, Recorder, RecordingReport};
-use crate::registry::{NotApplicable, Registry};
+use crate::record::{RecordOptions, Recorder, RecordingReport, SeedRecording};
+use crate::registry::{NotApplicable, Registry, SolverEntry};
 use crate::report::WriteError;
 use crate::rollout::{NoObserver, RolloutObserver, rollout};
 use crate::score::{SeedScore, SolverSummary, score_rollout};
@@ -125,11 +125,13 @@ pub fn run_resuming(
                 // A seed to record whose recording is missing, or whose stored scores are not all
                 // there, runs every solver, so that its recording is complete.
                 let wanted = recorder.as_ref().filter(|r| r.selects(seed));
+                let unrecorded = wanted.is_some_and(|r| !r.path_of(seed).exists());
                 let mut stored: Vec<Option<SeedScore>> = entries
                     .iter()
-                    .map(|entry| match wanted {
-                        Some(r) if !r.path_of(seed).exists() => None,
-                        _ => store.load(entry.name(), seed),
+                    .map(|entry| {
+                        (!unrecorded)
+                            .then(|| store.load(entry.name(), seed))
+                            .flatten()
                     })
                     .collect();
                 let recording = wanted
@@ -144,27 +146,7 @@ pub fn run_resuming(
                     .map(|(entry, stored)| {
                         let done = match stored {
                             Some(score) => Ok((score, None)),
-                            None => {
-                                let mut solver_recorder =
-                                    recording.as_ref().map(|r| r.solver(entry.name()));
-                                let observer: &mut dyn RolloutObserver = match &mut solver_recorder
-                                {
-                                    Some(solver_recorder) => solver_recorder,
-                                    None => &mut NoObserver,
-                                };
-                                let done = rollout(&experiment.cell, entry, seed, observer);
-                                if let Some(solver_recorder) = solver_recorder {
-                                    solver_recorder.finish(&done);
-                                }
-                                match done {
-                                    Ok(r) => {
-                                        let score = score_rollout(&experiment.cell, &r);
-                                        store.save(entry.name(), seed, &score)?;
-                                        Ok((score, Some(r.planning_time)))
-                                    }
-                                    Err(not_applicable) => Err(not_applicable),
-                                }
-                            }
+                            None => run_seed(experiment, entry, seed, store, recording.as_ref())?,
                         };
                         progress.inc(1);
                         Ok(done)
@@ -218,5 +200,33 @@ pub fn run_resuming(
         solvers,
         wall_time: started.elapsed(),
         recording: recorder.map(Recorder::report),
+    })
+}
+
+/// Runs and scores one seed of `entry`, streaming it to `recording` if there is one, and saves
+/// the score to `store`.
+fn run_seed(
+    experiment: &Experiment,
+    entry: &SolverEntry,
+    seed: Seed,
+    store: &dyn SeedStore,
+    recording: Option<&SeedRecording<'_>>,
+) -> Result<Result<(SeedScore, Option<Duration>), NotApplicable>, WriteError> {
+    let mut solver_recorder = recording.map(|r| r.solver(entry.name()));
+    let observer: &mut dyn RolloutObserver = match &mut solver_recorder {
+        Some(solver_recorder) => solver_recorder,
+        None => &mut NoObserver,
+    };
+    let done = rollout(&experiment.cell, entry, seed, observer);
+    if let Some(solver_recorder) = solver_recorder {
+        solver_recorder.finish(&done);
+    }
+    Ok(match done {
+        Ok(r) => {
+            let score = score_rollout(&experiment.cell, &r);
+            store.save(entry.name(), seed, &score)?;
+            Ok((score, Some(r.planning_time)))
+        }
+        Err(not_applicable) => Err(not_applicable),
     })
 }
