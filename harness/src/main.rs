@@ -196,9 +196,11 @@ fn execute(command: Command) -> Result<(), CliError> {
                 experiments,
                 out,
                 seeds,
-                threads: threads.map(usize::from),
-                progress,
-                record: record.options(),
+                run: RunOptions {
+                    threads: threads.map(usize::from),
+                    progress,
+                    record: record.options(),
+                },
             };
             let done = reproduce::reproduce(&options, &registry)?;
             println!("{}", done.markdown);
@@ -219,7 +221,7 @@ fn execute(command: Command) -> Result<(), CliError> {
                 .cells
                 .iter()
                 .filter_map(|c| c.results.recording.as_ref());
-            print_recordings(recordings, &options.record);
+            print_recordings(recordings, &options.run.record);
         }
         Command::Fixtures {
             write,

@@ -10,7 +10,6 @@ use thiserror::Error;
 
 use crate::config::{ConfigError, Experiment};
 use crate::persist::{Fingerprint, ProgramId, SeedFiles, StoreCounts};
-use crate::record::RecordOptions;
 use crate::registry::Registry;
 use crate::report::{self, WriteError, remove_stale_temporaries, write_atomic};
 use crate::run::{ExperimentResults, RunError, RunOptions, run_resuming};
@@ -93,11 +92,8 @@ pub struct ReproduceOptions {
     pub out: PathBuf,
     /// Seeds `0..N` for every cell instead of each file's count.
     pub seeds: Option<u32>,
-    pub threads: Option<usize>,
-    /// Progress bars on stderr.
-    pub progress: bool,
-    /// Rerun recordings of every cell into one folder; `None` records nothing.
-    pub record: Option<RecordOptions>,
+    /// How every cell runs; the recordings of all cells go into its one folder.
+    pub run: RunOptions,
 }
 
 #[derive(Debug, Error)]
@@ -172,11 +168,7 @@ pub fn reproduce(
 ) -> Result<Reproduction, ReproduceError> {
     let started = Instant::now();
     let program = ProgramId::of_running_executable().map_err(ReproduceError::Program)?;
-    let mut run_options = RunOptions {
-        threads: options.threads,
-        progress: options.progress,
-        record: options.record.clone(),
-    };
+    let mut run_options = options.run.clone();
     remove_stale_temporaries(&options.out)?;
     let mut cells = Vec::with_capacity(CELLS.len());
     for (role, experiment) in load_cells(&options.experiments, registry, options.seeds)? {
