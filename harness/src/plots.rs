@@ -133,13 +133,6 @@ impl Chart<'_> {
     }
 }
 
-fn applying(cell: &CellResults) -> impl Iterator<Item = (&str, &ScoredSolver)> {
-    cell.results
-        .solvers
-        .iter()
-        .filter_map(|s| s.outcome.as_ref().ok().map(|o| (s.solver.as_str(), o)))
-}
-
 fn completed(scored: &ScoredSolver) -> impl Iterator<Item = &SeedScore> {
     scored
         .seeds
@@ -161,7 +154,9 @@ fn median(mut values: Vec<f64>) -> Option<f64> {
 /// median, not the mean: a few seeds whose estimate runs far off reach −1e6 and would flatten
 /// every other line.
 pub fn log_density_over_time(cell: &CellResults) -> Result<String, PlotError> {
-    let series = applying(cell)
+    let series = cell
+        .results
+        .scored()
         .enumerate()
         .map(|(i, (solver, scored))| {
             let seeds: Vec<&SeedScore> = completed(scored).collect();
@@ -199,7 +194,7 @@ pub fn log_density_over_time(cell: &CellResults) -> Result<String, PlotError> {
 pub fn time_varying(cell: &CellResults) -> Result<String, PlotError> {
     let mut series = Vec::new();
     let mut truth = Vec::new();
-    for (i, (solver, scored)) in applying(cell).enumerate() {
+    for (i, (solver, scored)) in cell.results.scored().enumerate() {
         let Some(seed) = scored.seeds.iter().find(|s| s.seed == SHOWN_SEED) else {
             continue;
         };
@@ -287,7 +282,7 @@ pub fn tracking_markdown(cell: &CellResults) -> String {
             "diverged",
         ],
     );
-    for (solver, scored) in applying(cell) {
+    for (solver, scored) in cell.results.scored() {
         let error = MeanSe::of(completed(scored).filter_map(tracking_error));
         let s = &scored.summary;
         table_row(

@@ -12,7 +12,7 @@ use serde::Serialize;
 use thiserror::Error;
 
 use crate::config::{Experiment, Task, file_name_of};
-use crate::run::{ExperimentResults, ScoredSolver};
+use crate::run::ExperimentResults;
 use crate::score::{DIVERGENCE_THRESHOLD, MeanSe, SeedOutcome, SeedScore};
 use crate::streams::Seed;
 
@@ -138,15 +138,9 @@ impl<'a> SeedRow<'a> {
 }
 
 fn seed_rows(results: &ExperimentResults) -> impl Iterator<Item = SeedRow<'_>> {
-    scored(results)
-        .flat_map(|(solver, scored)| scored.seeds.iter().map(move |s| SeedRow::new(solver, s)))
-}
-
-fn scored(results: &ExperimentResults) -> impl Iterator<Item = (&str, &ScoredSolver)> {
     results
-        .solvers
-        .iter()
-        .filter_map(|s| s.outcome.as_ref().ok().map(|o| (s.solver.as_str(), o)))
+        .scored()
+        .flat_map(|(solver, scored)| scored.seeds.iter().map(move |s| SeedRow::new(solver, s)))
 }
 
 /// What every JSON file says about the cell.
@@ -243,7 +237,8 @@ fn timings_json(experiment: &Experiment, results: &ExperimentResults) -> io::Res
         wall_seconds: f64,
         solvers: Vec<SolverTimes<'a>>,
     }
-    let solvers = scored(results)
+    let solvers = results
+        .scored()
         .map(|(solver, scored)| {
             let timed = || {
                 scored
@@ -318,7 +313,8 @@ pub fn summary_markdown(experiment: &Experiment, results: &ExperimentResults) ->
         "\nMean ± standard error over the seeds that did not fail, at the final step. Diverged: \
          seeds whose true state passed |x| > {DIVERGENCE_THRESHOLD:e}, counted but not failed."
     );
-    let failed: Vec<String> = scored(results)
+    let failed: Vec<String> = results
+        .scored()
         .flat_map(|(solver, scored)| {
             scored
                 .summary
@@ -343,7 +339,7 @@ pub fn summary_markdown(experiment: &Experiment, results: &ExperimentResults) ->
     }
     let _ = writeln!(out, "\n## Planner terminations\n");
     table_header(&mut out, &["solver", "iterations per plan", "terminations"]);
-    for (solver, scored) in scored(results) {
+    for (solver, scored) in results.scored() {
         let s = &scored.summary;
         let terminations = s
             .terminations
@@ -363,7 +359,7 @@ pub fn summary_markdown(experiment: &Experiment, results: &ExperimentResults) ->
 pub fn timing_markdown(results: &ExperimentResults) -> String {
     let mut out = String::new();
     table_header(&mut out, &["solver", "planning time per step (ms)"]);
-    for (solver, scored) in scored(results) {
+    for (solver, scored) in results.scored() {
         let ms = MeanSe::of(
             scored
                 .seeds

@@ -120,12 +120,7 @@ pub struct CellResults {
 impl CellResults {
     /// Rollouts of the solvers that apply to the cell.
     pub fn rollouts(&self) -> usize {
-        self.results
-            .solvers
-            .iter()
-            .filter_map(|s| s.outcome.as_ref().ok())
-            .map(|s| s.seeds.len())
-            .sum()
+        self.results.scored().map(|(_, s)| s.seeds.len()).sum()
     }
 }
 

@@ -81,6 +81,15 @@ pub struct ExperimentResults {
     pub recording: Option<RecordingReport>,
 }
 
+impl ExperimentResults {
+    /// The solvers that apply to the cell, by name, in the experiment's order.
+    pub fn scored(&self) -> impl Iterator<Item = (&str, &ScoredSolver)> {
+        self.solvers
+            .iter()
+            .filter_map(|s| s.outcome.as_ref().ok().map(|o| (s.solver.as_str(), o)))
+    }
+}
+
 pub fn run(
     experiment: &Experiment,
     registry: &Registry,

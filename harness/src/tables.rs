@@ -77,10 +77,9 @@ fn solvers(block: &[&CellResults]) -> Vec<String> {
 
 fn scored<'a>(cell: &'a CellResults, solver: &str) -> Option<&'a ScoredSolver> {
     cell.results
-        .solvers
-        .iter()
-        .find(|s| s.solver == solver)
-        .and_then(|s| s.outcome.as_ref().ok())
+        .scored()
+        .find(|(name, _)| *name == solver)
+        .map(|(_, scored)| scored)
 }
 
 /// `failed/diverged/repaired`.
