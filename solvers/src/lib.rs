@@ -15,7 +15,7 @@ mod regression;
 mod settings;
 
 pub use belief::{Belief, BeliefError};
-pub use bilqr::{BeliefDynamics, Bilqr, VechLayout};
+pub use bilqr::{BeliefDynamics, BeliefStep, Bilqr, VechLayout};
 pub use box_qp::{BoxQp, NotPositiveDefinite};
 pub use cost::{Cost, CostError, UncertaintyMeasure};
 pub use ekf::{CovarianceStep, Ekf, Estimator, EstimatorError, repair_positive_definite};

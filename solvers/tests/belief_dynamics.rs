@@ -4,7 +4,7 @@ use domains::{BilinearPlant, Domain, Observability, Plant, build_plant};
 use nalgebra::{DMatrix, DVector};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use solvers::BeliefDynamics;
+use solvers::{BeliefDynamics, BeliefStep};
 
 fn all_plants() -> Vec<Box<dyn Plant>> {
     let mut plants: Vec<Box<dyn Plant>> =
@@ -126,13 +126,17 @@ fn belief_jacobians_match_central_differences() {
                 DMatrix::zeros(nb, nb),
                 DMatrix::zeros(nb, na),
             );
+            let mut transition = BeliefStep::new(plant);
             dynamics
-                .linearize(plant, &b, &a, &mut next, &mut a_tilde, &mut b_tilde)
+                .step(plant, &mut transition, &b, &a, &mut next)
                 .unwrap();
+            dynamics.linearize(plant, &transition, &b, &a, &mut a_tilde, &mut b_tilde);
 
             let mut f = |b: &DVector<f64>, a: &[f64]| {
                 let mut out = DVector::zeros(nb);
-                dynamics.step(plant, b, a, &mut out).unwrap();
+                dynamics
+                    .step(plant, &mut transition, b, a, &mut out)
+                    .unwrap();
                 out
             };
             let mut numeric_b = DMatrix::zeros(nb, nb);
@@ -170,16 +174,18 @@ fn aircraft_inputs_move_the_covariance() {
         DMatrix::zeros(nb, nb),
         DMatrix::zeros(nb, 2),
     );
+    let mut transition = BeliefStep::new(plant.as_ref());
     dynamics
-        .linearize(
-            plant.as_ref(),
-            &b,
-            &[1.0, 0.0],
-            &mut next,
-            &mut a_tilde,
-            &mut b_tilde,
-        )
+        .step(plant.as_ref(), &mut transition, &b, &[1.0, 0.0], &mut next)
         .unwrap();
+    dynamics.linearize(
+        plant.as_ref(),
+        &transition,
+        &b,
+        &[1.0, 0.0],
+        &mut a_tilde,
+        &mut b_tilde,
+    );
     let n = plant.spec().dims.n();
     assert!(b_tilde.view((n, 0), (nb - n, 1)).amax() > 1e-3);
 }

@@ -52,14 +52,31 @@ impl VechLayout {
     }
 }
 
+/// The EKF step of one belief transition, kept beside a trajectory so that linearising at its
+/// beliefs reuses the steps its rollout already took.
+#[derive(Debug, Clone)]
+pub struct BeliefStep {
+    ekf: CovarianceStep,
+    /// `Σ` of the belief the step started from.
+    cov: DMatrix<f64>,
+}
+
+impl BeliefStep {
+    pub fn new(plant: &dyn Plant) -> Self {
+        let n = plant.spec().dims.n();
+        Self {
+            ekf: CovarianceStep::new(plant),
+            cov: DMatrix::zeros(n, n),
+        }
+    }
+}
+
 /// Preallocated workspace for `F` and its Jacobians on one plant.
 pub struct BeliefDynamics {
     n: usize,
     nx: usize,
     na: usize,
     layout: VechLayout,
-    ekf: CovarianceStep,
-    cov: DMatrix<f64>,
     dynamics_hessians: Vec<DMatrix<f64>>,
     observation_hessians: Vec<DMatrix<f64>>,
     /// Whether `g` is curved at the predicted mean, so that the mean moves `C`.
@@ -87,8 +104,6 @@ impl BeliefDynamics {
             nx: d.nx,
             na: d.na,
             layout: VechLayout::new(n),
-            ekf: CovarianceStep::new(plant),
-            cov: nn(),
             dynamics_hessians: vec![DMatrix::zeros(d.nz(), d.nz()); d.nx],
             observation_hessians: vec![DMatrix::zeros(d.nx, d.nx); d.ny],
             observation_curved: false,
@@ -120,41 +135,42 @@ impl BeliefDynamics {
         self.nx
     }
 
-    /// `next = F(b, a)`.
+    /// `next = F(b, a)`, the EKF step kept in `transition`.
     pub fn step(
-        &mut self,
+        &self,
         plant: &dyn Plant,
+        transition: &mut BeliefStep,
         b: &DVector<f64>,
         a: &[f64],
         next: &mut DVector<f64>,
     ) -> Result<(), EstimatorError> {
         let n = self.n;
-        self.layout.unpack(&b.as_slice()[n..], &mut self.cov);
-        self.ekf.predict_mean(plant, &b.as_slice()[..n], a);
-        self.ekf.predict_cov(&self.cov);
-        self.ekf.update_cov(plant)?;
-        next.rows_mut(0, n).copy_from(&self.ekf.predicted_mean);
-        self.layout
-            .pack(&self.ekf.cov, &mut next.as_mut_slice()[n..]);
+        let BeliefStep { ekf, cov } = transition;
+        self.layout.unpack(&b.as_slice()[n..], cov);
+        ekf.predict_mean(plant, &b.as_slice()[..n], a);
+        ekf.predict_cov(cov);
+        ekf.update_cov(plant)?;
+        next.rows_mut(0, n).copy_from(&ekf.predicted_mean);
+        self.layout.pack(&ekf.cov, &mut next.as_mut_slice()[n..]);
         Ok(())
     }
 
-    /// `next = F(b, a)` together with `Ã = ∂F/∂b` (nb×nb) and `B̃ = ∂F/∂a` (nb×na).
+    /// `Ã = ∂F/∂b` (nb×nb) and `B̃ = ∂F/∂a` (nb×na) at `(b, a)`, whose step `transition` holds.
     pub fn linearize(
         &mut self,
         plant: &dyn Plant,
+        transition: &BeliefStep,
         b: &DVector<f64>,
         a: &[f64],
-        next: &mut DVector<f64>,
         a_tilde: &mut DMatrix<f64>,
         b_tilde: &mut DMatrix<f64>,
-    ) -> Result<(), EstimatorError> {
-        self.step(plant, b, a, next)?;
+    ) {
         let (n, nx) = (self.n, self.nx);
+        let ekf = &transition.ekf;
         let (x, theta) = b.as_slice()[..n].split_at(nx);
         plant.dynamics_hessians(x, theta, a, &mut self.dynamics_hessians);
         plant.observation_hessians(
-            &self.ekf.predicted_mean.as_slice()[..nx],
+            &ekf.predicted_mean.as_slice()[..nx],
             &mut self.observation_hessians,
         );
         self.observation_curved = self
@@ -163,39 +179,31 @@ impl BeliefDynamics {
             .any(|h| h.iter().any(|v| *v != 0.0));
 
         a_tilde.fill(0.0);
-        a_tilde.view_mut((0, 0), (n, n)).copy_from(&self.ekf.a);
-        b_tilde
-            .view_mut((0, 0), (n, self.na))
-            .copy_from(&self.ekf.b);
-        self.fill_covariance_block(a_tilde);
+        a_tilde.view_mut((0, 0), (n, n)).copy_from(&ekf.a);
+        b_tilde.view_mut((0, 0), (n, self.na)).copy_from(&ekf.b);
+        self.fill_covariance_block(ekf, a_tilde);
         set_product(
             &mut self.cov_gt,
             1.0,
-            view(&self.cov),
+            view(&transition.cov),
             view(&self.g).transpose(),
         );
         for r in 0..n {
-            self.covariance_derivative(r);
+            self.covariance_derivative(ekf, r);
             self.layout
                 .pack(&self.d_post, &mut a_tilde.column_mut(r).as_mut_slice()[n..]);
         }
         for j in 0..self.na {
-            self.covariance_derivative(n + j);
+            self.covariance_derivative(ekf, n + j);
             self.layout
                 .pack(&self.d_post, &mut b_tilde.column_mut(j).as_mut_slice()[n..]);
         }
-        Ok(())
     }
 
     /// `∂vech(Σ')/∂vech(Σ)`: entry `(p, q)` of `vech(G (E_kl + E_lk) Gᵀ)`.
-    fn fill_covariance_block(&mut self, a_tilde: &mut DMatrix<f64>) {
+    fn fill_covariance_block(&mut self, ekf: &CovarianceStep, a_tilde: &mut DMatrix<f64>) {
         let n = self.n;
-        set_product(
-            &mut self.g,
-            1.0,
-            view(&self.ekf.gain_complement),
-            view(&self.ekf.a),
-        );
+        set_product(&mut self.g, 1.0, view(&ekf.gain_complement), view(&ekf.a));
         let (g, pairs) = (&self.g, self.layout.pairs());
         let nb = a_tilde.nrows();
         let data = a_tilde.as_mut_slice();
@@ -211,7 +219,7 @@ impl BeliefDynamics {
     }
 
     /// `d_post = ∂Σ'/∂z_k` for `z = [μ, a]` (the mean or an input moves `A` and `C`).
-    fn covariance_derivative(&mut self, k: usize) {
+    fn covariance_derivative(&mut self, ekf: &CovarianceStep, k: usize) {
         let (n, nx) = (self.n, self.nx);
         // dA: only the state rows of the joint A depend on z.
         let mut moves_a = false;
@@ -226,7 +234,7 @@ impl BeliefDynamics {
             set_product(
                 &mut self.tmp,
                 1.0,
-                view(&self.ekf.gain_complement),
+                view(&ekf.gain_complement),
                 view(&self.d_a),
             );
             set_product(&mut self.tmp2, 1.0, view(&self.tmp), view(&self.cov_gt));
@@ -241,9 +249,9 @@ impl BeliefDynamics {
         }
         // dC from the move of the predicted mean, dμ' = A e_k or B e_j.
         let column = if k < n {
-            self.ekf.a.column(k)
+            ekf.a.column(k)
         } else {
-            self.ekf.b.column(k - n)
+            ekf.b.column(k - n)
         };
         self.d_mean.copy_from(&column);
         self.d_c.fill(0.0);
@@ -257,14 +265,14 @@ impl BeliefDynamics {
         }
         if moves_c {
             // − K dC Σp Lᵀ − its transpose
-            set_product(&mut self.tmp, 1.0, view(&self.ekf.gain), view(&self.d_c));
+            set_product(&mut self.tmp, 1.0, view(&ekf.gain), view(&self.d_c));
             set_product(
                 &mut self.tmp2,
                 1.0,
                 view(&self.tmp),
-                view(&self.ekf.predicted_cov),
+                view(&ekf.predicted_cov),
             );
-            let l_t = view(&self.ekf.gain_complement).transpose();
+            let l_t = view(&ekf.gain_complement).transpose();
             set_product(&mut self.tmp, 1.0, view(&self.tmp2), l_t);
             self.d_post -= &self.tmp;
             self.tmp2.tr_copy_from(&self.tmp);

@@ -13,7 +13,7 @@ use domains::{Bounds, Plant};
 use nalgebra::{DMatrix, DVector};
 use rand::RngCore;
 
-pub use belief_dynamics::{BeliefDynamics, VechLayout};
+pub use belief_dynamics::{BeliefDynamics, BeliefStep, VechLayout};
 
 use crate::box_qp::BoxQp;
 use crate::dense::{add_product, set_product, view};
@@ -32,18 +32,20 @@ const LINE_SEARCH_STEPS: usize = 11;
 /// Fraction of the predicted decrease a step must realise.
 const ARMIJO: f64 = 1e-4;
 
-/// A nominal belief trajectory with its inputs and cost.
+/// A nominal belief trajectory with its inputs, the EKF steps between its beliefs, and its cost.
 struct Trajectory {
     beliefs: Vec<DVector<f64>>,
     actions: Vec<DVector<f64>>,
+    steps: Vec<BeliefStep>,
     cost: f64,
 }
 
 impl Trajectory {
-    fn new(horizon: usize, nb: usize, na: usize) -> Self {
+    fn new(plant: &dyn Plant, horizon: usize, nb: usize, na: usize) -> Self {
         Self {
             beliefs: vec![DVector::zeros(nb); horizon + 1],
             actions: vec![DVector::zeros(na); horizon],
+            steps: vec![BeliefStep::new(plant); horizon],
             cost: f64::INFINITY,
         }
     }
@@ -94,8 +96,8 @@ impl Bilqr {
         Self {
             bounds: spec.bounds.clone(),
             objective: Objective::new(cost, d.n(), d.nx),
-            nominal: Trajectory::new(horizon, nb, na),
-            candidate: Trajectory::new(horizon, nb, na),
+            nominal: Trajectory::new(plant.as_ref(), horizon, nb, na),
+            candidate: Trajectory::new(plant.as_ref(), horizon, nb, na),
             has_warm_start: false,
             cost_history: Vec::with_capacity(settings.max_iterations + 1),
             a_tilde: vec![DMatrix::zeros(nb, nb); horizon],
@@ -237,7 +239,13 @@ impl Bilqr {
             let (done, rest) = t.beliefs.split_at_mut(step + 1);
             if self
                 .dynamics
-                .step(plant, &done[step], t.actions[step].as_slice(), &mut rest[0])
+                .step(
+                    plant,
+                    &mut t.steps[step],
+                    &done[step],
+                    t.actions[step].as_slice(),
+                    &mut rest[0],
+                )
                 .is_err()
             {
                 return false;
@@ -253,18 +261,16 @@ impl Bilqr {
 
     fn linearise_nominal(&mut self) {
         let plant = self.plant.as_ref();
-        for step in 0..self.nominal.actions.len() {
-            let (done, rest) = self.nominal.beliefs.split_at_mut(step + 1);
-            // The nominal was rolled out with these inputs, so F succeeds again.
-            let linearised = self.dynamics.linearize(
+        let t = &self.nominal;
+        for step in 0..t.actions.len() {
+            self.dynamics.linearize(
                 plant,
-                &done[step],
-                self.nominal.actions[step].as_slice(),
-                &mut rest[0],
+                &t.steps[step],
+                &t.beliefs[step],
+                t.actions[step].as_slice(),
                 &mut self.a_tilde[step],
                 &mut self.b_tilde[step],
             );
-            debug_assert!(linearised.is_ok());
         }
     }
 
@@ -383,7 +389,7 @@ impl Bilqr {
             let (done, rest) = c.beliefs.split_at_mut(t + 1);
             if self
                 .dynamics
-                .step(plant, &done[t], a.as_slice(), &mut rest[0])
+                .step(plant, &mut c.steps[t], &done[t], a.as_slice(), &mut rest[0])
                 .is_err()
             {
                 return false;
