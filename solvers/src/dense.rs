@@ -34,3 +34,17 @@ pub(crate) fn add_product(
 ) {
     matmul(view_mut(out), Accum::Add, a, b, alpha, Par::Seq);
 }
+
+/// `out += sign · (x + xᵀ)` for square `x`, entry by entry as `(out + sign·x) + sign·xᵀ`: the
+/// result is symmetric whenever `out` was. On slices, because nalgebra's element iterators cost
+/// several instructions per entry, as much as the small products themselves.
+pub(crate) fn add_symmetric_sum(out: &mut DMatrix<f64>, sign: f64, x: &DMatrix<f64>) {
+    let n = x.nrows();
+    debug_assert_eq!((out.shape(), x.ncols()), ((n, n), n));
+    let (out, x) = (out.as_mut_slice(), x.as_slice());
+    for j in 0..n {
+        for i in 0..n {
+            out[j * n + i] = (out[j * n + i] + sign * x[j * n + i]) + sign * x[i * n + j];
+        }
+    }
+}

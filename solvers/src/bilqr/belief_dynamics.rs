@@ -11,7 +11,7 @@
 use domains::Plant;
 use nalgebra::{DMatrix, DVector};
 
-use crate::dense::{set_product, view};
+use crate::dense::{add_symmetric_sum, set_product, view};
 use crate::ekf::{CovarianceStep, EstimatorError};
 
 /// Index bookkeeping between `Σ` and `vech(Σ)`.
@@ -178,7 +178,8 @@ impl BeliefDynamics {
             .iter()
             .any(|h| h.iter().any(|v| *v != 0.0));
 
-        a_tilde.fill(0.0);
+        // The mean does not move with Σ; every other block of Ã is written below.
+        a_tilde.view_mut((0, n), (n, self.layout.len())).fill(0.0);
         a_tilde.view_mut((0, 0), (n, n)).copy_from(&ekf.a);
         b_tilde.view_mut((0, 0), (n, self.na)).copy_from(&ekf.b);
         self.fill_covariance_block(ekf, a_tilde);
@@ -204,16 +205,20 @@ impl BeliefDynamics {
     fn fill_covariance_block(&mut self, ekf: &CovarianceStep, a_tilde: &mut DMatrix<f64>) {
         let n = self.n;
         set_product(&mut self.g, 1.0, view(&ekf.gain_complement), view(&ekf.a));
-        let (g, pairs) = (&self.g, self.layout.pairs());
+        let g = self.g.as_slice();
         let nb = a_tilde.nrows();
         let data = a_tilde.as_mut_slice();
-        for (q, (k, l)) in pairs.iter().enumerate() {
-            let (gk, gl) = (g.column(*k), g.column(*l));
-            let (gk, gl) = (gk.as_slice(), gl.as_slice());
+        for (q, &(k, l)) in self.layout.pairs().iter().enumerate() {
+            let (gk, gl) = (&g[k * n..(k + 1) * n], &g[l * n..(l + 1) * n]);
             let twin = if k == l { 0.5 } else { 1.0 };
-            let column = &mut data[(n + q) * nb + n..(n + q + 1) * nb];
-            for (out, (i, j)) in column.iter_mut().zip(pairs) {
-                *out = twin * (gk[*i] * gl[*j] + gl[*i] * gk[*j]);
+            // Rows in vech order: column j of the upper triangle holds rows 0..=j.
+            let mut column = &mut data[(n + q) * nb + n..(n + q + 1) * nb];
+            for j in 0..n {
+                let (head, rest) = column.split_at_mut(j + 1);
+                for (out, (gki, gli)) in head.iter_mut().zip(gk.iter().zip(gl)) {
+                    *out = twin * (gki * gl[j] + gli * gk[j]);
+                }
+                column = rest;
             }
         }
     }
@@ -221,14 +226,18 @@ impl BeliefDynamics {
     /// `d_post = ∂Σ'/∂z_k` for `z = [μ, a]` (the mean or an input moves `A` and `C`).
     fn covariance_derivative(&mut self, ekf: &CovarianceStep, k: usize) {
         let (n, nx) = (self.n, self.nx);
-        // dA: only the state rows of the joint A depend on z.
+        // dA: only the state rows of the joint A depend on z; row i is column k of the symmetric
+        // Hessian of f_i.
         let mut moves_a = false;
+        let d_a = self.d_a.as_mut_slice();
         for (i, h) in self.dynamics_hessians.iter().enumerate() {
-            for j in 0..n {
-                self.d_a[(i, j)] = h[(j, k)];
-                moves_a |= h[(j, k)] != 0.0;
+            let h_k = &h.as_slice()[k * h.nrows()..k * h.nrows() + n];
+            for (j, v) in h_k.iter().enumerate() {
+                d_a[j * n + i] = *v;
+                moves_a |= *v != 0.0;
             }
         }
+        self.d_post.as_mut_slice().fill(0.0);
         if moves_a {
             // L (dA Σ Aᵀ + A Σ dAᵀ) Lᵀ = X + Xᵀ with X = L dA (Σ Gᵀ).
             set_product(
@@ -238,10 +247,7 @@ impl BeliefDynamics {
                 view(&self.d_a),
             );
             set_product(&mut self.tmp2, 1.0, view(&self.tmp), view(&self.cov_gt));
-            self.d_post.tr_copy_from(&self.tmp2);
-            self.d_post += &self.tmp2;
-        } else {
-            self.d_post.fill(0.0);
+            add_symmetric_sum(&mut self.d_post, 1.0, &self.tmp2);
         }
 
         if !self.observation_curved {
@@ -274,9 +280,7 @@ impl BeliefDynamics {
             );
             let l_t = view(&ekf.gain_complement).transpose();
             set_product(&mut self.tmp, 1.0, view(&self.tmp2), l_t);
-            self.d_post -= &self.tmp;
-            self.tmp2.tr_copy_from(&self.tmp);
-            self.d_post -= &self.tmp2;
+            add_symmetric_sum(&mut self.d_post, -1.0, &self.tmp);
         }
     }
 }
