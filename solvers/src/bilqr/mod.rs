@@ -85,6 +85,7 @@ pub struct Bilqr {
     upper: DVector<f64>,
     deviation: DVector<f64>,
     q_aa_k: DVector<f64>,
+    low_rank_sums: Vec<f64>,
 }
 
 impl Bilqr {
@@ -121,6 +122,7 @@ impl Bilqr {
             upper: DVector::zeros(na),
             deviation: DVector::zeros(nb),
             q_aa_k: DVector::zeros(na),
+            low_rank_sums: vec![0.0; 2 * nb],
             dynamics,
             plant,
             settings,
@@ -340,7 +342,14 @@ impl Bilqr {
             // so V_bb is exactly symmetric.
             self.kq.copy_from(&self.q_ab);
             add_product(&mut self.kq, 1.0, view(&self.q_aa), view(big_k));
-            symmetric_low_rank_update(&self.q_bb, big_k, &self.kq, &self.q_ab, &mut self.v_bb);
+            symmetric_low_rank_update(
+                &self.q_bb,
+                big_k,
+                &self.kq,
+                &self.q_ab,
+                &mut self.v_bb,
+                &mut self.low_rank_sums,
+            );
         }
         Some((linear, quadratic))
     }
@@ -427,23 +436,38 @@ impl Bilqr {
 }
 
 /// `out = base + Xᵀ Y + Zᵀ X` for thin `X`, `Y`, `Z` (na×nb), computed on the upper triangle
-/// and mirrored.
+/// and mirrored. Column by column, the two rank-na sums run over the rows in `sums` (2·nb long)
+/// with the input index outermost, so the inner loops are over contiguous rows.
 fn symmetric_low_rank_update(
     base: &DMatrix<f64>,
     x: &DMatrix<f64>,
     y: &DMatrix<f64>,
     z: &DMatrix<f64>,
     out: &mut DMatrix<f64>,
+    sums: &mut [f64],
 ) {
     let (rank, nb) = x.shape();
     let (xs, ys, zs) = (x.as_slice(), y.as_slice(), z.as_slice());
     let (base, out) = (base.as_slice(), out.as_mut_slice());
-    let dot = |a: &[f64], b: &[f64]| -> f64 { a.iter().zip(b).map(|(p, q)| p * q).sum() };
+    let (xy, zx) = sums.split_at_mut(nb);
     for j in 0..nb {
-        let (xj, yj) = (&xs[j * rank..(j + 1) * rank], &ys[j * rank..(j + 1) * rank]);
-        for i in 0..=j {
-            let (xi, zi) = (&xs[i * rank..(i + 1) * rank], &zs[i * rank..(i + 1) * rank]);
-            let v = base[j * nb + i] + dot(xi, yj) + dot(zi, xj);
+        let (xy, zx) = (&mut xy[..=j], &mut zx[..=j]);
+        xy.fill(0.0);
+        zx.fill(0.0);
+        for r in 0..rank {
+            let (y_rj, x_rj) = (ys[j * rank + r], xs[j * rank + r]);
+            let rows = xs
+                .iter()
+                .skip(r)
+                .step_by(rank)
+                .zip(zs.iter().skip(r).step_by(rank));
+            for ((a, b), (x_ri, z_ri)) in xy.iter_mut().zip(zx.iter_mut()).zip(rows) {
+                *a += x_ri * y_rj;
+                *b += z_ri * x_rj;
+            }
+        }
+        for (i, (a, b)) in xy.iter().zip(zx.iter()).enumerate() {
+            let v = base[j * nb + i] + a + b;
             out[j * nb + i] = v;
             out[i * nb + j] = v;
         }
