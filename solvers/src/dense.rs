@@ -48,3 +48,63 @@ pub(crate) fn add_symmetric_sum(out: &mut DMatrix<f64>, sign: f64, x: &DMatrix<f
         }
     }
 }
+
+/// Copies `src` into `out` with its top-left corner at `(row, col)`, a column slice at a time.
+pub(crate) fn copy_block(out: &mut DMatrix<f64>, (row, col): (usize, usize), src: &DMatrix<f64>) {
+    let (rows, stride) = (src.nrows(), out.nrows());
+    let out = &mut out.as_mut_slice()[col * stride + row..];
+    for (j, column) in src.as_slice().chunks_exact(rows.max(1)).enumerate() {
+        out[j * stride..j * stride + rows].copy_from_slice(column);
+    }
+}
+
+/// `out = srcᵀ`.
+pub(crate) fn transpose_into(out: &mut DMatrix<f64>, src: &DMatrix<f64>) {
+    let (rows, cols) = src.shape();
+    debug_assert_eq!(out.shape(), (cols, rows));
+    let out = out.as_mut_slice();
+    for (j, column) in src.as_slice().chunks_exact(rows.max(1)).enumerate() {
+        for (i, v) in column.iter().enumerate() {
+            out[i * cols + j] = *v;
+        }
+    }
+}
+
+/// `out = I`.
+pub(crate) fn set_identity(out: &mut DMatrix<f64>) {
+    let rows = out.nrows();
+    let data = out.as_mut_slice();
+    data.fill(0.0);
+    data.iter_mut().step_by(rows + 1).for_each(|d| *d = 1.0);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn numbered(rows: usize, cols: usize) -> DMatrix<f64> {
+        DMatrix::from_fn(rows, cols, |i, j| (1 + i + 10 * j) as f64)
+    }
+
+    #[test]
+    fn slice_helpers_agree_with_nalgebra() {
+        let src = numbered(2, 3);
+        let mut out = DMatrix::from_element(4, 5, -1.0);
+        copy_block(&mut out, (1, 2), &src);
+        let mut expected = DMatrix::from_element(4, 5, -1.0);
+        expected.view_mut((1, 2), (2, 3)).copy_from(&src);
+        assert_eq!(out, expected);
+
+        let mut transposed = DMatrix::zeros(3, 2);
+        transpose_into(&mut transposed, &src);
+        assert_eq!(transposed, src.transpose());
+
+        let mut identity = numbered(4, 4);
+        set_identity(&mut identity);
+        assert_eq!(identity, DMatrix::identity(4, 4));
+
+        let (x, mut sum) = (numbered(3, 3), DMatrix::from_element(3, 3, 0.5));
+        add_symmetric_sum(&mut sum, -1.0, &x);
+        assert_eq!(sum, DMatrix::from_element(3, 3, 0.5) - (&x + x.transpose()));
+    }
+}

@@ -10,7 +10,7 @@ use nalgebra::{Cholesky, DMatrix, DVector, Dyn};
 use thiserror::Error;
 
 use crate::belief::Belief;
-use crate::dense::{add_product, set_product, view};
+use crate::dense::{add_product, copy_block, set_identity, set_product, transpose_into, view};
 
 /// What can go wrong in one filter step; the harness records it as the seed's typed failure.
 #[derive(Debug, Error, Clone, PartialEq)]
@@ -123,19 +123,15 @@ impl CovarianceStep {
             &mut self.ftheta,
             &mut self.fa,
         );
-        self.a.view_mut((0, 0), (nx, nx)).copy_from(&self.fx);
-        self.a
-            .view_mut((0, nx), (nx, self.ftheta.ncols()))
-            .copy_from(&self.ftheta);
-        self.b
-            .view_mut((0, 0), (nx, self.fa.ncols()))
-            .copy_from(&self.fa);
+        copy_block(&mut self.a, (0, 0), &self.fx);
+        copy_block(&mut self.a, (0, nx), &self.ftheta);
+        copy_block(&mut self.b, (0, 0), &self.fa);
     }
 
     /// `Σp = A Σ Aᵀ + W`, after `predict_mean`.
     pub fn predict_cov(&mut self, cov: &DMatrix<f64>) {
         set_product(&mut self.nn, 1.0, view(&self.a), view(cov));
-        self.predicted_cov.copy_from(&self.w);
+        copy_block(&mut self.predicted_cov, (0, 0), &self.w);
         add_product(
             &mut self.predicted_cov,
             1.0,
@@ -148,9 +144,7 @@ impl CovarianceStep {
     pub fn update_cov(&mut self, plant: &dyn Plant) -> Result<(), EstimatorError> {
         let nx = self.nx;
         plant.observation_jacobian(&self.predicted_mean.as_slice()[..nx], &mut self.gx);
-        self.c
-            .view_mut((0, 0), (self.gx.nrows(), nx))
-            .copy_from(&self.gx);
+        copy_block(&mut self.c, (0, 0), &self.gx);
         // S = C Σp Cᵀ + V, and Kᵀ = S⁻¹ C Σp solved in place.
         set_product(
             &mut self.n_ny,
@@ -163,7 +157,7 @@ impl CovarianceStep {
             .take()
             .expect("restored after every use")
             .unpack_dirty();
-        s.copy_from(&self.v);
+        copy_block(&mut s, (0, 0), &self.v);
         add_product(&mut s, 1.0, view(&self.c), view(&self.n_ny));
         let Some(chol) = Cholesky::new(s) else {
             // The buffer went with the failed factorisation; failures may allocate.
@@ -171,12 +165,12 @@ impl CovarianceStep {
             self.innovation_chol = Some(Cholesky::pack_dirty(DMatrix::zeros(ny, ny)));
             return Err(EstimatorError::InnovationNotPositiveDefinite);
         };
-        self.gain_t.tr_copy_from(&self.n_ny);
+        transpose_into(&mut self.gain_t, &self.n_ny);
         chol.solve_mut(&mut self.gain_t);
         self.innovation_chol = Some(chol);
-        self.gain.tr_copy_from(&self.gain_t);
+        transpose_into(&mut self.gain, &self.gain_t);
         // Σ' = (I − K C) Σp (I − K C)ᵀ + K V Kᵀ
-        self.gain_complement.fill_with_identity();
+        set_identity(&mut self.gain_complement);
         add_product(
             &mut self.gain_complement,
             -1.0,
@@ -189,7 +183,7 @@ impl CovarianceStep {
         set_product(&mut self.n_ny, 1.0, view(&self.gain), view(&self.v));
         add_product(&mut self.cov, 1.0, view(&self.n_ny), view(&self.gain_t));
         symmetrise(&mut self.cov);
-        if self.cov.iter().all(|v| v.is_finite()) {
+        if self.cov.as_slice().iter().all(|v| v.is_finite()) {
             Ok(())
         } else {
             Err(EstimatorError::NonFinite)
@@ -200,11 +194,12 @@ impl CovarianceStep {
 /// `M ← (M + Mᵀ)/2` in place.
 pub(crate) fn symmetrise(m: &mut DMatrix<f64>) {
     let n = m.nrows();
+    let m = m.as_mut_slice();
     for j in 0..n {
         for i in 0..j {
-            let avg = 0.5 * (m[(i, j)] + m[(j, i)]);
-            m[(i, j)] = avg;
-            m[(j, i)] = avg;
+            let avg = 0.5 * (m[j * n + i] + m[i * n + j]);
+            m[j * n + i] = avg;
+            m[i * n + j] = avg;
         }
     }
 }

@@ -11,7 +11,7 @@
 use domains::Plant;
 use nalgebra::{DMatrix, DVector};
 
-use crate::dense::{add_symmetric_sum, set_product, view};
+use crate::dense::{add_symmetric_sum, copy_block, set_product, view};
 use crate::ekf::{CovarianceStep, EstimatorError};
 
 /// Index bookkeeping between `Σ` and `vech(Σ)`.
@@ -38,8 +38,10 @@ impl VechLayout {
     }
 
     pub fn pack(&self, cov: &DMatrix<f64>, out: &mut [f64]) {
+        debug_assert_eq!(cov.nrows(), self.n);
+        let entries = cov.as_slice();
         for (o, (i, j)) in out.iter_mut().zip(&self.pairs) {
-            *o = cov[(*i, *j)];
+            *o = entries[j * self.n + i];
         }
     }
 
@@ -176,12 +178,15 @@ impl BeliefDynamics {
         self.observation_curved = self
             .observation_hessians
             .iter()
-            .any(|h| h.iter().any(|v| *v != 0.0));
+            .any(|h| h.as_slice().iter().any(|v| *v != 0.0));
 
         // The mean does not move with Σ; every other block of Ã is written below.
-        a_tilde.view_mut((0, n), (n, self.layout.len())).fill(0.0);
-        a_tilde.view_mut((0, 0), (n, n)).copy_from(&ekf.a);
-        b_tilde.view_mut((0, 0), (n, self.na)).copy_from(&ekf.b);
+        let nb = a_tilde.nrows();
+        for column in a_tilde.as_mut_slice()[n * nb..].chunks_exact_mut(nb) {
+            column[..n].fill(0.0);
+        }
+        copy_block(a_tilde, (0, 0), &ekf.a);
+        copy_block(b_tilde, (0, 0), &ekf.b);
         self.fill_covariance_block(ekf, a_tilde);
         set_product(
             &mut self.cov_gt,
