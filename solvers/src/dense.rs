@@ -2,7 +2,11 @@
 //! transposes read in place, and no allocation per call (nalgebra's large-matrix path allocates
 //! packing buffers on every product, which a planner iteration must not do).
 
-use faer::{Accum, MatMut, MatRef, Par, linalg::matmul::matmul};
+use faer::linalg::matmul::{
+    matmul,
+    triangular::{self, BlockStructure},
+};
+use faer::{Accum, MatMut, MatRef, Par};
 use nalgebra::DMatrix;
 
 /// A faer view of a column-major nalgebra matrix, without copying.
@@ -10,7 +14,7 @@ pub(crate) fn view(m: &DMatrix<f64>) -> MatRef<'_, f64> {
     MatRef::from_column_major_slice(m.as_slice(), m.nrows(), m.ncols())
 }
 
-fn view_mut(m: &mut DMatrix<f64>) -> MatMut<'_, f64> {
+pub(crate) fn view_mut(m: &mut DMatrix<f64>) -> MatMut<'_, f64> {
     let (rows, cols) = m.shape();
     MatMut::from_column_major_slice_mut(m.as_mut_slice(), rows, cols)
 }
@@ -23,6 +27,32 @@ pub(crate) fn set_product(
     b: MatRef<'_, f64>,
 ) {
     matmul(view_mut(out), Accum::Replace, a, b, alpha, Par::Seq);
+}
+
+/// `out = a · b` on the `structure` part of a view. A rectangular one skips the triangular
+/// product's dispatch, which costs as much as a small product.
+pub(crate) fn set_block_product(
+    out: MatMut<'_, f64>,
+    structure: BlockStructure,
+    a: MatRef<'_, f64>,
+    b: MatRef<'_, f64>,
+) {
+    if structure.is_dense() {
+        matmul(out, Accum::Replace, a, b, 1.0, Par::Seq);
+    } else {
+        let whole = BlockStructure::Rectangular;
+        triangular::matmul(
+            out,
+            structure,
+            Accum::Replace,
+            a,
+            whole,
+            b,
+            whole,
+            1.0,
+            Par::Seq,
+        );
+    }
 }
 
 /// `out += alpha · a · b`.

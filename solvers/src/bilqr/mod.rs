@@ -16,7 +16,9 @@ use rand::RngCore;
 pub use belief_dynamics::{BeliefDynamics, BeliefStep, VechLayout};
 
 use crate::box_qp::BoxQp;
-use crate::dense::{add_product, set_product, view};
+use faer::linalg::matmul::triangular::BlockStructure::{Rectangular, TriangularUpper};
+
+use crate::dense::{add_product, set_block_product, set_product, view, view_mut};
 use crate::{
     Belief, BilqrSettings, Cost, Plan, PlanError, PlanReport, Planner, PredictedHorizon,
     Termination,
@@ -74,6 +76,7 @@ pub struct Bilqr {
     v_bb: DMatrix<f64>,
     q_b: DVector<f64>,
     q_a: DVector<f64>,
+    /// Upper triangle only: `V_bb` is built from it.
     q_bb: DMatrix<f64>,
     q_ab: DMatrix<f64>,
     q_aa: DMatrix<f64>,
@@ -279,7 +282,7 @@ impl Bilqr {
     /// Gains `k_t`, `K_t` with regularisation `mu`; `None` if some `Q_aa + μI` is not positive
     /// definite on the free inputs. Returns the predicted decrease terms `(Σ kᵀQ_a, Σ ½kᵀQ_aa k)`.
     fn backward_pass(&mut self, mu: f64) -> Option<(f64, f64)> {
-        let horizon = self.nominal.actions.len();
+        let (horizon, n) = (self.nominal.actions.len(), self.dynamics.n());
         self.objective
             .terminal_derivatives(&self.nominal.beliefs[horizon], &mut self.derivatives);
         self.v_b.copy_from(&self.derivatives.l_b);
@@ -299,9 +302,8 @@ impl Bilqr {
             self.q_b.gemv_tr(1.0, a_t, &self.v_b, 1.0);
             self.q_a.copy_from(&self.derivatives.l_a);
             self.q_a.gemv_tr(1.0, b_t, &self.v_b, 1.0);
-            set_product(&mut self.va, 1.0, view(&self.v_bb), view(a_t));
+            belief_gauss_newton(&self.v_bb, a_t, n, &mut self.va, &mut self.q_bb);
             set_product(&mut self.vb, 1.0, view(&self.v_bb), view(b_t));
-            set_product(&mut self.q_bb, 1.0, view(a_t).transpose(), view(&self.va));
             for i in 0..self.q_bb.nrows() {
                 self.q_bb[(i, i)] += self.derivatives.l_bb[i];
             }
@@ -433,6 +435,41 @@ impl Bilqr {
             theta_traces: self.nominal.beliefs.iter().map(theta_trace).collect(),
         }
     }
+}
+
+/// Blocks of 16 or fewer covariance entries (m = n(n+1)/2, so n ≤ 5) are multiplied whole:
+/// faer's triangular product copies blocks of 16 aside, and the two extra calls of the blocked
+/// form cost more than Ã's zero block saves (cart-pole: 166M → 170M instructions over 31 plans).
+const SMALLEST_BLOCKED_COVARIANCE: usize = 17;
+
+/// The upper triangle of `Q_bb = Ãᵀ V Ã`, with `va = V Ã`. At belief sizes where it pays, without
+/// the products by Ã's zero block (`∂μ'/∂Σ = 0`) and with the covariance block triangular:
+/// `V Ã = [V Ã_·μ, V_·Σ Ã_ΣΣ]`, `Q_bb = [Ã_·μᵀ (V Ã); Ã_ΣΣᵀ (V Ã)_ΣΣ]`, two thirds of the
+/// operations at the aircraft's size (581M → 486M instructions over 31 plans).
+fn belief_gauss_newton(
+    v: &DMatrix<f64>,
+    a_tilde: &DMatrix<f64>,
+    n: usize,
+    va: &mut DMatrix<f64>,
+    q_bb: &mut DMatrix<f64>,
+) {
+    let m = v.nrows() - n;
+    let (v, a_tilde) = (view(v), view(a_tilde));
+    let (mut va, mut q) = (view_mut(va), view_mut(q_bb));
+    if m < SMALLEST_BLOCKED_COVARIANCE {
+        set_block_product(va.as_mut(), Rectangular, v, a_tilde);
+        set_block_product(q, Rectangular, a_tilde.transpose(), va.as_ref());
+        return;
+    }
+    let (a_mean, a_cov) = (a_tilde.subcols(0, n), a_tilde.submatrix(n, n, m, m));
+    set_block_product(va.as_mut().subcols_mut(0, n), Rectangular, v, a_mean);
+    let va_cov = va.as_mut().subcols_mut(n, m);
+    set_block_product(va_cov, Rectangular, v.subcols(n, m), a_cov);
+    let va = va.as_ref();
+    let q_mean = q.as_mut().subrows_mut(0, n);
+    set_block_product(q_mean, Rectangular, a_mean.transpose(), va);
+    let (q_cov, va_cov) = (q.submatrix_mut(n, n, m, m), va.submatrix(n, n, m, m));
+    set_block_product(q_cov, TriangularUpper, a_cov.transpose(), va_cov);
 }
 
 /// `out = base + Xᵀ Y + Zᵀ X` for thin `X`, `Y`, `Z` (na×nb), computed on the upper triangle
