@@ -168,6 +168,14 @@ impl BeliefDynamics {
         b_tilde: &mut DMatrix<f64>,
     ) {
         let (n, nx) = (self.n, self.nx);
+        debug_assert!(
+            self.layout
+                .pairs()
+                .iter()
+                .zip(&b.as_slice()[n..])
+                .all(|(&(i, j), v)| transition.cov[(i, j)] == *v),
+            "linearize at a belief other than the one `transition` stepped from"
+        );
         let ekf = &transition.ekf;
         let (x, theta) = b.as_slice()[..n].split_at(nx);
         plant.dynamics_hessians(x, theta, a, &mut self.dynamics_hessians);

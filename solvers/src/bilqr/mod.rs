@@ -10,14 +10,13 @@ mod objective;
 use std::sync::Arc;
 
 use domains::{Bounds, Plant};
+use faer::linalg::matmul::triangular::BlockStructure::{Rectangular, TriangularUpper};
 use nalgebra::{DMatrix, DVector};
 use rand::RngCore;
 
 pub use belief_dynamics::{BeliefDynamics, BeliefStep, VechLayout};
 
 use crate::box_qp::BoxQp;
-use faer::linalg::matmul::triangular::BlockStructure::{Rectangular, TriangularUpper};
-
 use crate::dense::{add_product, set_block_product, set_product, view, view_mut};
 use crate::{
     Belief, BilqrSettings, Cost, Plan, PlanError, PlanReport, Planner, PredictedHorizon,
@@ -76,7 +75,7 @@ pub struct Bilqr {
     v_bb: DMatrix<f64>,
     q_b: DVector<f64>,
     q_a: DVector<f64>,
-    /// Upper triangle only: `V_bb` is built from it.
+    /// Only the upper triangle is kept: `V_bb` is built from it.
     q_bb: DMatrix<f64>,
     q_ab: DMatrix<f64>,
     q_aa: DMatrix<f64>,
