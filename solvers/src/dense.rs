@@ -82,6 +82,12 @@ pub(crate) fn add_symmetric_sum(out: &mut DMatrix<f64>, sign: f64, x: &DMatrix<f
 /// Copies `src` into `out` with its top-left corner at `(row, col)`, a column slice at a time.
 pub(crate) fn copy_block(out: &mut DMatrix<f64>, (row, col): (usize, usize), src: &DMatrix<f64>) {
     let (rows, stride) = (src.nrows(), out.nrows());
+    assert!(
+        row + rows <= stride && col + src.ncols() <= out.ncols(),
+        "a {rows}×{} block at ({row}, {col}) does not fit in {stride}×{}",
+        src.ncols(),
+        out.ncols()
+    );
     let out = &mut out.as_mut_slice()[col * stride + row..];
     for (j, column) in src.as_slice().chunks_exact(rows.max(1)).enumerate() {
         out[j * stride..j * stride + rows].copy_from_slice(column);
@@ -91,7 +97,11 @@ pub(crate) fn copy_block(out: &mut DMatrix<f64>, (row, col): (usize, usize), src
 /// `out = srcᵀ`.
 pub(crate) fn transpose_into(out: &mut DMatrix<f64>, src: &DMatrix<f64>) {
     let (rows, cols) = src.shape();
-    debug_assert_eq!(out.shape(), (cols, rows));
+    assert_eq!(
+        out.shape(),
+        (cols, rows),
+        "a transpose must have the swapped shape"
+    );
     let out = out.as_mut_slice();
     for (j, column) in src.as_slice().chunks_exact(rows.max(1)).enumerate() {
         for (i, v) in column.iter().enumerate() {

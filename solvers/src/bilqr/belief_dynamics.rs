@@ -40,9 +40,20 @@ impl VechLayout {
     pub fn pack(&self, cov: &DMatrix<f64>, out: &mut [f64]) {
         debug_assert_eq!(cov.nrows(), self.n);
         let entries = cov.as_slice();
-        for (o, (i, j)) in out.iter_mut().zip(&self.pairs) {
-            *o = entries[j * self.n + i];
+        for (j, column) in self.columns_mut(out).enumerate() {
+            column.copy_from_slice(&entries[j * self.n..j * self.n + j + 1]);
         }
+    }
+
+    /// `vech` cut into the columns of the upper triangle, in the order of [`Self::pairs`]:
+    /// column `j` holds rows `0..=j`.
+    pub fn columns_mut<'a>(&self, mut vech: &'a mut [f64]) -> impl Iterator<Item = &'a mut [f64]> {
+        debug_assert_eq!(vech.len(), self.len());
+        (0..self.n).map(move |j| {
+            let (column, rest) = std::mem::take(&mut vech).split_at_mut(j + 1);
+            vech = rest;
+            column
+        })
     }
 
     pub fn unpack(&self, vech: &[f64], cov: &mut DMatrix<f64>) {
@@ -224,14 +235,11 @@ impl BeliefDynamics {
         for (q, &(k, l)) in self.layout.pairs().iter().enumerate() {
             let (gk, gl) = (&g[k * n..(k + 1) * n], &g[l * n..(l + 1) * n]);
             let twin = if k == l { 0.5 } else { 1.0 };
-            // Rows in vech order: column j of the upper triangle holds rows 0..=j.
-            let mut column = &mut data[(n + q) * nb + n..(n + q + 1) * nb];
-            for j in 0..n {
-                let (head, rest) = column.split_at_mut(j + 1);
-                for (out, (gki, gli)) in head.iter_mut().zip(gk.iter().zip(gl)) {
+            let column = &mut data[(n + q) * nb + n..(n + q + 1) * nb];
+            for (j, rows) in self.layout.columns_mut(column).enumerate() {
+                for (out, (gki, gli)) in rows.iter_mut().zip(gk.iter().zip(gl)) {
                     *out = twin * (gki * gl[j] + gli * gk[j]);
                 }
-                column = rest;
             }
         }
     }
