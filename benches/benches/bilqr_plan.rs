@@ -1,16 +1,25 @@
-//! One warm-started BiLQR plan per plant (SysID cost, quadratic measure): each sample plans from
+//! One warm-started BiLQR plan per plant and task (quadratic measure): each sample plans from
 //! the next belief of an EKF episode, warm-started from the previous sample's plan.
 
 use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use domains::{Domain, Observability};
-use miac_benches::{belief_sequence, plant, sysid_cost};
+use miac_benches::{belief_sequence, miac_cost, plant, sysid_cost};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use solvers::{Bilqr, BilqrSettings, Planner, UncertaintyMeasure};
+use solvers::{Bilqr, BilqrSettings, Cost, Planner, UncertaintyMeasure};
 
+type TaskCost = fn(&dyn domains::Plant, UncertaintyMeasure) -> Cost;
+
+/// SysID in `bilqr_plan_warm`, MIAC in `bilqr_plan_warm_miac`: the MIAC state cost changes how
+/// many iterations a plan takes (the aircraft's, 1.2 → 3.2 per plan), so both are timed.
 fn warm_plans(c: &mut Criterion) {
+    warm_plans_of_task(c, "bilqr_plan_warm", sysid_cost);
+    warm_plans_of_task(c, "bilqr_plan_warm_miac", miac_cost);
+}
+
+fn warm_plans_of_task(c: &mut Criterion, group_name: &str, task_cost: TaskCost) {
     let cases = [
         (
             Domain::Cartpole,
@@ -33,11 +42,11 @@ fn warm_plans(c: &mut Criterion) {
             "aircraft-partial n=12 nb=90",
         ),
     ];
-    let mut group = c.benchmark_group("bilqr_plan_warm");
+    let mut group = c.benchmark_group(group_name);
     for (domain, observability, name) in cases {
         let plant = plant(domain, observability);
         let beliefs = belief_sequence(&plant, 30);
-        let cost = sysid_cost(plant.as_ref(), UncertaintyMeasure::Quadratic);
+        let cost = task_cost(plant.as_ref(), UncertaintyMeasure::Quadratic);
         let mut bilqr = Bilqr::new(plant.clone(), cost, BilqrSettings::default());
         let mut rng = ChaCha8Rng::seed_from_u64(0);
         let (mut plans, mut iterations) = (0usize, 0usize);
@@ -56,7 +65,7 @@ fn warm_plans(c: &mut Criterion) {
             })
         });
         println!(
-            "{name}: {:.2} iterations per plan over {plans} plans, terminations {terminations:?}",
+            "{group_name}/{name}: {:.2} iterations per plan over {plans} plans, terminations {terminations:?}",
             iterations as f64 / plans as f64
         );
     }
