@@ -69,8 +69,13 @@ impl BilinearPlant {
         Self { spec, a, b, modes }
     }
 
-    fn z(x: &[f64], a: &[f64]) -> DVector<f64> {
-        DVector::from_iterator(x.len() + a.len(), x.iter().chain(a).copied())
+    /// `Σ_j m_ij z_j` with `z = [x, a]`, row `i` of `m z`.
+    fn row_times_z(m: &DMatrix<f64>, i: usize, x: &[f64], a: &[f64]) -> f64 {
+        x.iter()
+            .chain(a)
+            .enumerate()
+            .map(|(j, z)| m[(i, j)] * z)
+            .sum()
     }
 }
 
@@ -83,14 +88,19 @@ impl Plant for BilinearPlant {
         &mut self.spec
     }
 
+    // On slices: the planner steps the plant in its inner loop, which must not allocate.
     fn step(&self, x: &[f64], theta: &[f64], a: &[f64], next: &mut [f64]) {
-        let z = Self::z(x, a);
-        let mut out =
-            &self.a * DVector::from_column_slice(x) + &self.b * DVector::from_column_slice(a);
-        for (m, t) in self.modes.iter().zip(theta) {
-            out += m * &z * *t;
+        for (i, out) in next.iter_mut().enumerate() {
+            let linear: f64 = x.iter().enumerate().map(|(j, v)| self.a[(i, j)] * v).sum();
+            let input: f64 = a.iter().enumerate().map(|(j, v)| self.b[(i, j)] * v).sum();
+            let modes: f64 = self
+                .modes
+                .iter()
+                .zip(theta)
+                .map(|(m, t)| Self::row_times_z(m, i, x, a) * t)
+                .sum();
+            *out = linear + input + modes;
         }
-        next.copy_from_slice(out.as_slice());
     }
 
     fn observe(&self, x: &[f64], out: &mut [f64]) {
@@ -107,13 +117,14 @@ impl Plant for BilinearPlant {
         fa: &mut DMatrix<f64>,
     ) {
         let nx = x.len();
-        let z = Self::z(x, a);
         fx.copy_from(&self.a);
         fa.copy_from(&self.b);
         for (k, (m, t)) in self.modes.iter().zip(theta).enumerate() {
-            *fx += m.columns(0, nx) * *t;
-            *fa += m.columns(nx, a.len()) * *t;
-            ftheta.set_column(k, &(m * &z));
+            fx.zip_apply(&m.columns(0, nx), |f, v| *f += v * t);
+            fa.zip_apply(&m.columns(nx, a.len()), |f, v| *f += v * t);
+            for i in 0..nx {
+                ftheta[(i, k)] = Self::row_times_z(m, i, x, a);
+            }
         }
     }
 
