@@ -1,11 +1,12 @@
 //! BiLQR iterations do not touch the heap: a counting global allocator sees no allocation while
-//! a warm-started plan optimises, on every plant and uncertainty measure.
+//! a warm-started plan optimises, on every plant and uncertainty measure, and on a belief large
+//! enough for the backward pass's other path.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::sync::Arc;
 
-use domains::{Domain, Observability, Plant, build_plant};
+use domains::{BilinearPlant, Domain, Observability, Plant, build_plant};
 use nalgebra::DVector;
 use solvers::{Belief, Bilqr, BilqrSettings, Cost, UncertaintyMeasure};
 
@@ -38,6 +39,35 @@ fn allocations() -> usize {
     ALLOCATIONS.with(Cell::get)
 }
 
+/// Two plans from the prior: the first sizes what it sizes, the second must not allocate.
+fn assert_second_plan_does_not_allocate(
+    plant: &Arc<dyn Plant>,
+    measure: UncertaintyMeasure,
+    settings: BilqrSettings,
+) {
+    let spec = plant.spec();
+    let cost = Cost {
+        goal: spec.goal.clone(),
+        state_weight: DVector::from_element(spec.dims.nx, 1e-3),
+        input_weight: DVector::from_element(spec.dims.na, 1e-3),
+        terminal_weight: DVector::from_element(spec.dims.nx, 1e-3),
+        measure,
+        lambda_theta: 1.0,
+        lambda_rest: 1e-4,
+    };
+    let mut bilqr = Bilqr::new(plant.clone(), cost, settings);
+    let b0 = bilqr.belief_vector(&Belief::from_prior(&spec.prior, spec.dims.nx));
+    bilqr.optimise(&b0).unwrap();
+    let before = allocations();
+    let (_, iterations) = bilqr.optimise(&b0).unwrap();
+    let allocated = allocations() - before;
+    assert_eq!(
+        allocated, 0,
+        "{} {measure:?}: {allocated} allocations over {iterations} iterations",
+        spec.name
+    );
+}
+
 #[test]
 fn warm_started_plans_do_not_allocate() {
     for (domain, observability) in [
@@ -47,32 +77,23 @@ fn warm_started_plans_do_not_allocate() {
         (Domain::Aircraft, Observability::Partial),
     ] {
         let plant: Arc<dyn Plant> = Arc::from(build_plant(domain, observability).unwrap());
-        let spec = plant.spec().clone();
         for measure in [
             UncertaintyMeasure::Quadratic,
             UncertaintyMeasure::Trace,
             UncertaintyMeasure::Logdet,
         ] {
-            let cost = Cost {
-                goal: spec.goal.clone(),
-                state_weight: DVector::from_element(spec.dims.nx, 1e-3),
-                input_weight: DVector::from_element(spec.dims.na, 1e-3),
-                terminal_weight: DVector::from_element(spec.dims.nx, 1e-3),
-                measure,
-                lambda_theta: 1.0,
-                lambda_rest: 1e-4,
-            };
-            let mut bilqr = Bilqr::new(plant.clone(), cost, BilqrSettings::default());
-            let b0 = bilqr.belief_vector(&Belief::from_prior(&spec.prior, spec.dims.nx));
-            bilqr.optimise(&b0).unwrap();
-            let before = allocations();
-            let (_, iterations) = bilqr.optimise(&b0).unwrap();
-            let allocated = allocations() - before;
-            assert_eq!(
-                allocated, 0,
-                "{} {measure:?}: {allocated} allocations over {iterations} iterations",
-                spec.name
-            );
+            assert_second_plan_does_not_allocate(&plant, measure, BilqrSettings::default());
         }
     }
+}
+
+/// From n = 20 the backward pass multiplies by the covariance block through `G`.
+#[test]
+fn plans_on_large_beliefs_do_not_allocate() {
+    let plant: Arc<dyn Plant> = Arc::new(BilinearPlant::synthetic(4, 2, 16, 7));
+    let settings = BilqrSettings {
+        max_iterations: 2,
+        ..BilqrSettings::default()
+    };
+    assert_second_plan_does_not_allocate(&plant, UncertaintyMeasure::Quadratic, settings);
 }

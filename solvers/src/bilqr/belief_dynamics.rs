@@ -82,6 +82,11 @@ impl BeliefStep {
             cov: DMatrix::zeros(n, n),
         }
     }
+
+    /// `G = (I − K C) A`: at fixed mean and input, the step maps `Σ` to `G Σ Gᵀ` plus a constant.
+    pub fn covariance_map(&self, g: &mut DMatrix<f64>) {
+        set_product(g, 1.0, view(&self.ekf.gain_complement), view(&self.ekf.a));
+    }
 }
 
 /// Preallocated workspace for `F` and its Jacobians on one plant.
@@ -206,7 +211,8 @@ impl BeliefDynamics {
         }
         copy_block(a_tilde, (0, 0), &ekf.a);
         copy_block(b_tilde, (0, 0), &ekf.b);
-        self.fill_covariance_block(ekf, a_tilde);
+        transition.covariance_map(&mut self.g);
+        self.fill_covariance_block(a_tilde);
         set_product(
             &mut self.cov_gt,
             1.0,
@@ -226,9 +232,8 @@ impl BeliefDynamics {
     }
 
     /// `∂vech(Σ')/∂vech(Σ)`: entry `(p, q)` of `vech(G (E_kl + E_lk) Gᵀ)`.
-    fn fill_covariance_block(&mut self, ekf: &CovarianceStep, a_tilde: &mut DMatrix<f64>) {
+    fn fill_covariance_block(&self, a_tilde: &mut DMatrix<f64>) {
         let n = self.n;
-        set_product(&mut self.g, 1.0, view(&ekf.gain_complement), view(&ekf.a));
         let g = self.g.as_slice();
         let nb = a_tilde.nrows();
         let data = a_tilde.as_mut_slice();

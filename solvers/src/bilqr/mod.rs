@@ -5,6 +5,7 @@
 //! step's shifted plan, and a typed termination reason. Iterations do not allocate.
 
 mod belief_dynamics;
+mod covariance_map;
 mod objective;
 
 use std::sync::Arc;
@@ -22,6 +23,7 @@ use crate::{
     Belief, BilqrSettings, Cost, Plan, PlanError, PlanReport, Planner, PredictedHorizon,
     Termination,
 };
+use covariance_map::CovarianceMapProduct;
 use objective::{Derivatives, Objective};
 
 /// Levenberg schedule of Tassa et al. (2012): factor grows geometrically on failure.
@@ -81,6 +83,7 @@ pub struct Bilqr {
     q_aa: DMatrix<f64>,
     q_aa_reg: DMatrix<f64>,
     va: DMatrix<f64>,
+    covariance_map: CovarianceMapProduct,
     vb: DMatrix<f64>,
     kq: DMatrix<f64>,
     lower: DVector<f64>,
@@ -118,6 +121,7 @@ impl Bilqr {
             q_aa: DMatrix::zeros(na, na),
             q_aa_reg: DMatrix::zeros(na, na),
             va: DMatrix::zeros(nb, nb),
+            covariance_map: CovarianceMapProduct::new(d.n()),
             vb: DMatrix::zeros(nb, na),
             kq: DMatrix::zeros(na, nb),
             lower: DVector::zeros(na),
@@ -301,7 +305,15 @@ impl Bilqr {
             self.q_b.gemv_tr(1.0, a_t, &self.v_b, 1.0);
             self.q_a.copy_from(&self.derivatives.l_a);
             self.q_a.gemv_tr(1.0, b_t, &self.v_b, 1.0);
-            belief_gauss_newton(&self.v_bb, a_t, n, &mut self.va, &mut self.q_bb);
+            belief_gauss_newton(
+                &self.v_bb,
+                a_t,
+                n,
+                &self.nominal.steps[t],
+                &mut self.covariance_map,
+                &mut self.va,
+                &mut self.q_bb,
+            );
             set_product(&mut self.vb, 1.0, view(&self.v_bb), view(b_t));
             for i in 0..self.q_bb.nrows() {
                 self.q_bb[(i, i)] += self.derivatives.l_bb[i];
@@ -441,18 +453,29 @@ impl Bilqr {
 /// form cost more than Ã's zero block saves (cart-pole: 166M → 170M instructions over 31 plans).
 const SMALLEST_BLOCKED_COVARIANCE: usize = 17;
 
+/// Joint size from which `V_·Σ Dσ` (`Dσ = Ã_ΣΣ`) goes through `G` (`covariance_map`): `2n³`
+/// multiply-adds per row against `m²`. One iteration on the synthetic bilinear plant, dense →
+/// through `G`: n = 12: 1.5 → 1.8 ms, 16: 5.0 → 5.3 ms, 20: 16.3 → 15.3 ms, 28: 87 → 71 ms, 44:
+/// 1135 → 739 ms. The same for the triangular `Dσᵀ (V Ã)_ΣΣ`, which reads `(V Ã)_ΣΣ` across its
+/// rows, measured no faster up to n = 36 and 7% faster at 44, so it stays a product.
+const SMALLEST_MAPPED_ROWS: usize = 20;
+
 /// The upper triangle of `Q_bb = Ãᵀ V Ã`, with `va = V Ã`. At belief sizes where it pays, without
-/// the products by Ã's zero block (`∂μ'/∂Σ = 0`) and with the covariance block triangular:
-/// `V Ã = [V Ã_·μ, V_·Σ Ã_ΣΣ]`, `Q_bb = [Ã_·μᵀ (V Ã); Ã_ΣΣᵀ (V Ã)_ΣΣ]`, two thirds of the
-/// operations at the aircraft's size (581M → 486M instructions over 31 plans).
+/// the products by Ã's zero block (`∂μ'/∂Σ = 0`), with `Ã_ΣΣᵀ (V Ã)_ΣΣ` triangular and, larger
+/// still, `V_·Σ Ã_ΣΣ` through `G`: `V Ã = [V Ã_·μ, V_·Σ Ã_ΣΣ]`,
+/// `Q_bb = [Ã_·μᵀ (V Ã); Ã_ΣΣᵀ (V Ã)_ΣΣ]`. The first two are two thirds of the operations at the
+/// aircraft's size (581M → 486M instructions over 31 plans).
 fn belief_gauss_newton(
     v: &DMatrix<f64>,
     a_tilde: &DMatrix<f64>,
     n: usize,
+    step: &BeliefStep,
+    covariance_map: &mut CovarianceMapProduct,
     va: &mut DMatrix<f64>,
     q_bb: &mut DMatrix<f64>,
 ) {
-    let m = v.nrows() - n;
+    let nb = v.nrows();
+    let m = nb - n;
     let (v, a_tilde) = (view(v), view(a_tilde));
     let (mut va, mut q) = (view_mut(va), view_mut(q_bb));
     if m < SMALLEST_BLOCKED_COVARIANCE {
@@ -462,12 +485,19 @@ fn belief_gauss_newton(
     }
     let (a_mean, a_cov) = (a_tilde.subcols(0, n), a_tilde.submatrix(n, n, m, m));
     set_block_product(va.as_mut().subcols_mut(0, n), Rectangular, v, a_mean);
-    let va_cov = va.as_mut().subcols_mut(n, m);
-    set_block_product(va_cov, Rectangular, v.subcols(n, m), a_cov);
-    let va = va.as_ref();
+    if n >= SMALLEST_MAPPED_ROWS {
+        covariance_map.set_step(step);
+        covariance_map.apply(v.subcols(n, m), va.as_mut().subcols_mut(n, m));
+    } else {
+        let va_cov = va.as_mut().subcols_mut(n, m);
+        set_block_product(va_cov, Rectangular, v.subcols(n, m), a_cov);
+    }
     let q_mean = q.as_mut().subrows_mut(0, n);
-    set_block_product(q_mean, Rectangular, a_mean.transpose(), va);
-    let (q_cov, va_cov) = (q.submatrix_mut(n, n, m, m), va.submatrix(n, n, m, m));
+    set_block_product(q_mean, Rectangular, a_mean.transpose(), va.as_ref());
+    let (q_cov, va_cov) = (
+        q.submatrix_mut(n, n, m, m),
+        va.as_ref().submatrix(n, n, m, m),
+    );
     set_block_product(q_cov, TriangularUpper, a_cov.transpose(), va_cov);
 }
 
