@@ -99,7 +99,7 @@ impl CovarianceMapProduct {
 
 #[cfg(test)]
 mod tests {
-    use domains::{Domain, Observability, Plant, build_plant};
+    use domains::{Domain, Observability, build_plant};
     use nalgebra::DVector;
 
     use super::*;
