@@ -35,13 +35,9 @@ impl CovarianceMapProduct {
         }
     }
 
-    /// Takes `G` of the belief transition `step`.
-    pub fn set_step(&mut self, step: &BeliefStep) {
+    /// `out = source · Dσ`, both with m columns, `Dσ` of the belief transition `step`.
+    pub fn apply(&mut self, step: &BeliefStep, source: MatRef<'_, f64>, mut out: MatMut<'_, f64>) {
         step.covariance_map(&mut self.g);
-    }
-
-    /// `out = source · Dσ`, both with m columns.
-    pub fn apply(&mut self, source: MatRef<'_, f64>, mut out: MatMut<'_, f64>) {
         let n = self.g.nrows();
         debug_assert_eq!(source.ncols(), self.layout.len());
         debug_assert_eq!(source.shape(), out.shape());
@@ -134,9 +130,8 @@ mod tests {
         let source = DMatrix::from_fn(rows, m, |r, p| ((p * 7 + r * 3) % 11) as f64 - 5.0);
         let expected = &source * a_tilde.view((n, n), (m, m));
         let mut map = CovarianceMapProduct::new(n);
-        map.set_step(&step);
         let mut out = DMatrix::zeros(rows, m);
-        map.apply(view(&source), view_mut(&mut out));
+        map.apply(&step, view(&source), view_mut(&mut out));
         let error = (&out - &expected).amax();
         assert!(error <= 1e-12 * expected.amax(), "error {error}");
     }

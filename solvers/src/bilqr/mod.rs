@@ -486,8 +486,7 @@ fn belief_gauss_newton(
     let (a_mean, a_cov) = (a_tilde.subcols(0, n), a_tilde.submatrix(n, n, m, m));
     set_block_product(va.as_mut().subcols_mut(0, n), Rectangular, v, a_mean);
     if n >= SMALLEST_MAPPED_ROWS {
-        covariance_map.set_step(step);
-        covariance_map.apply(v.subcols(n, m), va.as_mut().subcols_mut(n, m));
+        covariance_map.apply(step, v.subcols(n, m), va.as_mut().subcols_mut(n, m));
     } else {
         let va_cov = va.as_mut().subcols_mut(n, m);
         set_block_product(va_cov, Rectangular, v.subcols(n, m), a_cov);
