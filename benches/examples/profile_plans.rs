@@ -1,5 +1,5 @@
 //! Runs 30 warm-started BiLQR plans on one plant, for instruction-count profiles
-//! (`valgrind --tool=callgrind target/release/examples/profile_plans cartpole`).
+//! (`valgrind --tool=callgrind target/release/examples/profile_plans cartpole [partial]`).
 
 use domains::{Domain, Observability};
 use miac_benches::{belief_sequence, plant, sysid_cost};
@@ -12,7 +12,11 @@ fn main() {
         Some("aircraft") => Domain::Aircraft,
         _ => Domain::Cartpole,
     };
-    let plant = plant(domain, Observability::Full);
+    let observability = match std::env::args().nth(2).as_deref() {
+        Some("partial") => Observability::Partial,
+        _ => Observability::Full,
+    };
+    let plant = plant(domain, observability);
     let beliefs = belief_sequence(&plant, 30);
     let cost = sysid_cost(plant.as_ref(), UncertaintyMeasure::Quadratic);
     let mut bilqr = Bilqr::new(plant.clone(), cost, BilqrSettings::default());

@@ -137,7 +137,7 @@ fn main() {
                 errors: BTreeMap::new(),
             };
             let outcome = run(&plant, &mut timed, ekf, seed);
-            solves += outcome.qp_solves;
+            solves += outcome.planner_iterations;
             plans += timed.times.len();
             times.extend(timed.times);
             for (k, v) in timed.terminations {

@@ -1,16 +1,19 @@
 //! BiLQR's optimiser: exact on a linear-quadratic problem, monotone on every plant, inside the
 //! bounds.
 
+mod common;
+
 use std::f64::consts::PI;
 use std::sync::Arc;
 
+use common::rollout;
 use domains::{
     Bounds, Dims, Domain, Gaussian, LinearPlant, Observability, Plant, PlantSpec, build_plant,
 };
 use nalgebra::{DMatrix, DVector};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use solvers::{Belief, Bilqr, BilqrSettings, Cost, Planner, UncertaintyMeasure};
+use solvers::{Belief, Bilqr, BilqrSettings, Cost, Ekf, Planner, UncertaintyMeasure};
 
 /// A 3-state, 2-input linear plant whose single parameter is known exactly (zero variance), so
 /// the covariance does not depend on the inputs and BiLQR reduces to LQR on the mean.
@@ -200,5 +203,39 @@ fn accepted_iterations_never_raise_the_cost_and_actions_stay_in_bounds() {
                 }
             }
         }
+    }
+}
+
+/// Mean iterations of the warm SysID plans of closed-loop cart-pole rollouts (30 steps, 2 seeds).
+fn warm_sysid_iterations(observability: Observability) -> f64 {
+    let plant: Arc<dyn Plant> = Arc::from(build_plant(Domain::Cartpole, observability).unwrap());
+    let spec = plant.spec().clone();
+    let sysid = paper_costs(plant.as_ref(), UncertaintyMeasure::Quadratic).remove(0);
+    const SEEDS: u64 = 2;
+    const STEPS: usize = 30;
+    let iterations: usize = (0..SEEDS)
+        .map(|seed| {
+            let mut bilqr = Bilqr::new(plant.clone(), sysid.clone(), BilqrSettings::default());
+            let mut ekf = Ekf::new(plant.clone(), Belief::from_prior(&spec.prior, spec.dims.nx));
+            let outcome = rollout(plant.as_ref(), &mut bilqr, &mut ekf, &sysid, seed, STEPS);
+            assert!(
+                outcome.failure.is_none(),
+                "seed {seed}: {:?}",
+                outcome.failure
+            );
+            outcome.planner_iterations
+        })
+        .sum();
+    iterations as f64 / (SEEDS as usize * STEPS) as f64
+}
+
+/// The Gauss–Newton model misjudges SysID's curvature along a step by a steady factor, so with
+/// halving alone these plans converged linearly: 7.05 iterations a plan with full observation,
+/// 19.8 with partial. With the line search's fitted step: 4.38 and 12.5.
+#[test]
+fn fitted_steps_keep_warm_cartpole_sysid_plans_short() {
+    for (observability, most) in [(Observability::Full, 5.5), (Observability::Partial, 15.0)] {
+        let mean = warm_sysid_iterations(observability);
+        assert!(mean <= most, "{observability:?}: {mean} iterations a plan");
     }
 }

@@ -1,8 +1,9 @@
 //! BiLQR (Platt et al. 2010, adapted as in the paper's Algorithm 1): receding-horizon iLQR on the
 //! belief dynamics `b' = F(b, a)`. Unlike the reference: exact Jacobians of `F`, a Levenberg
 //! regularised backward pass gated by Cholesky, box-constrained inputs by projected Newton, a
-//! backtracking line search that accepts only a real decrease, warm starts from the previous
-//! step's shifted plan, and a typed termination reason. Iterations do not allocate.
+//! line search that accepts only a real decrease and also tries the step its measured curvature
+//! suggests, warm starts from the previous step's shifted plan, and a typed termination reason.
+//! Iterations do not allocate.
 
 mod belief_dynamics;
 mod covariance_map;
@@ -30,8 +31,12 @@ use objective::{Derivatives, Objective};
 const MU_MIN: f64 = 1e-6;
 const MU_MAX: f64 = 1e10;
 const MU_FACTOR: f64 = 1.6;
-/// Step sizes tried by the line search: 1, 1/2, …, 2⁻¹⁰.
+/// Step sizes the line search tries before giving up, from 1, each ⅒ to ½ of the last.
 const LINE_SEARCH_STEPS: usize = 11;
+/// The fitted step is tried if it is below `REFINE_BELOW` or above `1/REFINE_BELOW` times the
+/// accepted one, and never beyond `LARGEST_EXTRAPOLATION` times it.
+const REFINE_BELOW: f64 = 0.75;
+const LARGEST_EXTRAPOLATION: f64 = 4.0;
 /// Fraction of the predicted decrease a step must realise.
 const ARMIJO: f64 = 1e-4;
 
@@ -64,6 +69,8 @@ pub struct Bilqr {
     objective: Objective,
     nominal: Trajectory,
     candidate: Trajectory,
+    /// Holds the accepted step while the line search tries a refined one.
+    spare: Trajectory,
     has_warm_start: bool,
     /// Nominal cost after the rollout and after each accepted step of the last plan.
     cost_history: Vec<f64>,
@@ -104,6 +111,7 @@ impl Bilqr {
             objective: Objective::new(cost, d.n(), d.nx),
             nominal: Trajectory::new(plant.as_ref(), horizon, nb, na),
             candidate: Trajectory::new(plant.as_ref(), horizon, nb, na),
+            spare: Trajectory::new(plant.as_ref(), horizon, nb, na),
             has_warm_start: false,
             cost_history: Vec::with_capacity(settings.max_iterations + 1),
             a_tilde: vec![DMatrix::zeros(nb, nb); horizon],
@@ -367,31 +375,45 @@ impl Bilqr {
         Some((linear, quadratic))
     }
 
-    /// Tries shrinking steps; on the first real decrease makes the candidate the nominal and
-    /// returns the largest input change, else `None`.
+    /// Tries steps until one realises a real decrease, each after the first at the minimiser of
+    /// the parabola fitted to the last (within [⅒, ½] of it); then also tries the fitted step of
+    /// the accepted one, keeps the better as the nominal and returns the largest input change.
+    /// `None` if no step decreased the cost.
     fn line_search(&mut self, (linear, quadratic): (f64, f64)) -> Option<f64> {
         let mut alpha = 1.0;
         for _ in 0..LINE_SEARCH_STEPS {
-            if self.rollout_candidate(alpha) {
-                let decrease = self.nominal.cost - self.candidate.cost;
-                let predicted = -(alpha * linear + alpha * alpha * quadratic);
-                if decrease > 0.0 && (predicted <= 0.0 || decrease >= ARMIJO * predicted) {
-                    let change = self
-                        .nominal
-                        .actions
-                        .iter()
-                        .zip(&self.candidate.actions)
-                        .flat_map(|(old, new)| {
-                            old.iter().zip(new.iter()).map(|(o, n)| (o - n).abs())
-                        })
-                        .fold(0.0, f64::max);
-                    std::mem::swap(&mut self.nominal, &mut self.candidate);
-                    return Some(change);
-                }
+            if !self.rollout_candidate(alpha) {
+                alpha *= 0.5;
+                continue;
             }
-            alpha *= 0.5;
+            let decrease = self.nominal.cost - self.candidate.cost;
+            let predicted = -(alpha * linear + alpha * alpha * quadratic);
+            let fitted = parabola_minimiser(linear, alpha, -decrease);
+            if decrease > 0.0 && (predicted <= 0.0 || decrease >= ARMIJO * predicted) {
+                if let Some(refined) = fitted.filter(|f| worth_refining(*f, alpha)) {
+                    self.try_refined_step(refined.min(LARGEST_EXTRAPOLATION * alpha));
+                }
+                let change = self
+                    .nominal
+                    .actions
+                    .iter()
+                    .zip(&self.candidate.actions)
+                    .flat_map(|(old, new)| old.iter().zip(new.iter()).map(|(o, n)| (o - n).abs()))
+                    .fold(0.0, f64::max);
+                std::mem::swap(&mut self.nominal, &mut self.candidate);
+                return Some(change);
+            }
+            alpha = fitted.map_or(0.5 * alpha, |f| f.clamp(0.1 * alpha, 0.5 * alpha));
         }
         None
+    }
+
+    /// Rolls out step `alpha` and keeps it as the candidate only if it costs less.
+    fn try_refined_step(&mut self, alpha: f64) {
+        std::mem::swap(&mut self.candidate, &mut self.spare);
+        if !self.rollout_candidate(alpha) || self.candidate.cost >= self.spare.cost {
+            std::mem::swap(&mut self.candidate, &mut self.spare);
+        }
     }
 
     /// `a_t = clamp(ā_t + α k_t + K_t (b̂_t − b̄_t))` through `F`; false if not finite.
@@ -539,6 +561,29 @@ fn symmetric_low_rank_update(
     }
 }
 
+/// The minimiser of the parabola through the cost at step 0 with slope `linear` (the model's,
+/// exact to first order) and the measured `change` at step `alpha`; infinite if that parabola
+/// is not convex, `None` if `linear` is not a descent slope.
+fn parabola_minimiser(linear: f64, alpha: f64, change: f64) -> Option<f64> {
+    if linear >= 0.0 {
+        return None;
+    }
+    let curvature = (change - linear * alpha) / (alpha * alpha);
+    Some(if curvature > 0.0 {
+        -linear / (2.0 * curvature)
+    } else {
+        f64::INFINITY
+    })
+}
+
+/// Whether the fitted step lies far enough from the accepted `alpha` to be worth a rollout. The
+/// Gauss–Newton model misjudges the curvature of the belief cost consistently along a plan's
+/// step (cart-pole SysID: realised over predicted decrease 1.54 for ten iterations in a row, or
+/// 0.2 with the step overshooting), and without the fitted step those plans converge linearly.
+fn worth_refining(fitted: f64, alpha: f64) -> bool {
+    !(REFINE_BELOW * alpha..=alpha / REFINE_BELOW).contains(&fitted)
+}
+
 /// Raises the Levenberg term; false once it passes its cap.
 fn raise(mu: &mut f64, factor: &mut f64) -> bool {
     *factor = (*factor * MU_FACTOR).max(MU_FACTOR);
@@ -577,5 +622,22 @@ impl Planner for Bilqr {
                 predicted: Some(self.predicted_horizon()),
             },
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::parabola_minimiser;
+
+    #[test]
+    fn parabola_minimiser_finds_the_vertex_from_any_trial_step() {
+        // φ(α) = 3 − 2α + 0.4α², vertex at 2.5.
+        let change = |alpha: f64| -2.0 * alpha + 0.4 * alpha * alpha;
+        for alpha in [0.1, 1.0, 2.5, 4.0] {
+            let fitted = parabola_minimiser(-2.0, alpha, change(alpha)).unwrap();
+            assert!((fitted - 2.5).abs() < 1e-12, "from {alpha}: {fitted}");
+        }
+        assert_eq!(parabola_minimiser(-2.0, 1.0, -2.5), Some(f64::INFINITY));
+        assert_eq!(parabola_minimiser(0.5, 1.0, 0.1), None);
     }
 }

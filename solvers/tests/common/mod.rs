@@ -1,4 +1,4 @@
-//! Shared by the MPC and regression tests: a rollout with the harness's structure (truth from the
+//! Shared by the MPC, regression and BiLQR tests: a rollout with the harness's structure (truth from the
 //! prior, separate noise streams per seed), the MIAC costs of SPEC §3 and a linear test plant.
 
 #![allow(dead_code)]
@@ -29,7 +29,8 @@ pub struct Outcome {
     pub success: f64,
     /// Mean realised stage cost on the true states.
     pub cost: f64,
-    pub qp_solves: usize,
+    /// Summed over the steps: BiLQR's iterations, MPC's QP solves.
+    pub planner_iterations: usize,
     /// Largest `|x|` of the true states (SPEC §1 counts seeds past 1e6 as diverged).
     pub max_abs_state: f64,
     /// The estimator's typed failure, which ends the rollout as it ends a harness seed.
@@ -59,7 +60,7 @@ pub fn rollout(
     };
     let mut next = DVector::zeros(d.nx);
     let mut o = DVector::zeros(d.ny);
-    let (mut successes, mut total_cost, mut qp_solves) = (0, 0.0, 0);
+    let (mut successes, mut total_cost, mut planner_iterations) = (0, 0.0, 0);
     let mut actions = Vec::with_capacity(steps);
     let mut failure = None;
     let mut max_abs_state = x.amax();
@@ -68,7 +69,7 @@ pub fn rollout(
             .plan(estimator.belief(), t, &mut planning)
             .unwrap_or_else(|e| panic!("seed {seed} step {t}: {e}"));
         let a = plan.action;
-        qp_solves += plan.report.iterations;
+        planner_iterations += plan.report.iterations;
         total_cost += cost.stage(x.as_slice(), a.as_slice());
         plant.step(
             x.as_slice(),
@@ -93,7 +94,7 @@ pub fn rollout(
         actions,
         success: successes as f64 / steps as f64,
         cost: total_cost / steps as f64,
-        qp_solves,
+        planner_iterations,
         max_abs_state,
         failure,
     }
