@@ -206,7 +206,8 @@ fn accepted_iterations_never_raise_the_cost_and_actions_stay_in_bounds() {
     }
 }
 
-/// Mean iterations of the warm SysID plans of closed-loop cart-pole rollouts (30 steps, 2 seeds).
+/// Mean iterations per plan of closed-loop cart-pole SysID rollouts (30 steps, 2 seeds; every
+/// plan after a rollout's first is warm-started).
 fn warm_sysid_iterations(observability: Observability) -> f64 {
     let plant: Arc<dyn Plant> = Arc::from(build_plant(Domain::Cartpole, observability).unwrap());
     let spec = plant.spec().clone();
@@ -233,7 +234,7 @@ fn warm_sysid_iterations(observability: Observability) -> f64 {
 /// halving alone these plans converged linearly: 7.05 iterations a plan with full observation,
 /// 19.8 with partial. With the line search's fitted step: 4.38 and 12.5.
 #[test]
-fn fitted_steps_keep_warm_cartpole_sysid_plans_short() {
+fn fitted_steps_keep_cartpole_sysid_plans_short() {
     for (observability, most) in [(Observability::Full, 5.5), (Observability::Partial, 15.0)] {
         let mean = warm_sysid_iterations(observability);
         assert!(mean <= most, "{observability:?}: {mean} iterations a plan");

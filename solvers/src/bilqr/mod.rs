@@ -31,11 +31,14 @@ use objective::{Derivatives, Objective};
 const MU_MIN: f64 = 1e-6;
 const MU_MAX: f64 = 1e10;
 const MU_FACTOR: f64 = 1.6;
-/// Step sizes the line search tries before giving up, from 1, each ⅒ to ½ of the last.
-const LINE_SEARCH_STEPS: usize = 11;
-/// The fitted step is tried if it is below `REFINE_BELOW` or above `1/REFINE_BELOW` times the
-/// accepted one, and never beyond `LARGEST_EXTRAPOLATION` times it.
-const REFINE_BELOW: f64 = 0.75;
+/// The line search gives up below this step, as plain halving did after 11 tries: a smaller
+/// accepted step would move no input by the tolerance and end the plan as converged.
+const SMALLEST_STEP: f64 = 1.0 / 1024.0;
+/// Each backtracking step is this range of the last, at the fitted parabola's minimiser.
+const BACKTRACK_RANGE: (f64, f64) = (0.1, 0.5);
+/// The fitted step is tried when it lies outside this ratio of the accepted step, either way.
+const REFINE_OUTSIDE_RATIO: f64 = 0.75;
+/// And never beyond this many times the accepted step.
 const LARGEST_EXTRAPOLATION: f64 = 4.0;
 /// Fraction of the predicted decrease a step must realise.
 const ARMIJO: f64 = 1e-4;
@@ -59,8 +62,8 @@ impl Trajectory {
     }
 }
 
-/// The iLQR state of one planner: nominal and candidate trajectories, linearisations, gains and
-/// backward-pass buffers, all sized once.
+/// The iLQR state of one planner: nominal, candidate and spare trajectories, linearisations,
+/// gains and backward-pass buffers, all sized once.
 pub struct Bilqr {
     plant: Arc<dyn Plant>,
     settings: BilqrSettings,
@@ -69,7 +72,8 @@ pub struct Bilqr {
     objective: Objective,
     nominal: Trajectory,
     candidate: Trajectory,
-    /// Holds the accepted step while the line search tries a refined one.
+    /// Keeps the accepted step safe while the line search rolls out a refined one over the
+    /// candidate.
     spare: Trajectory,
     has_warm_start: bool,
     /// Nominal cost after the rollout and after each accepted step of the last plan.
@@ -375,15 +379,16 @@ impl Bilqr {
         Some((linear, quadratic))
     }
 
-    /// Tries steps until one realises a real decrease, each after the first at the minimiser of
-    /// the parabola fitted to the last (within [⅒, ½] of it); then also tries the fitted step of
-    /// the accepted one, keeps the better as the nominal and returns the largest input change.
-    /// `None` if no step decreased the cost.
+    /// Tries steps from 1 until one passes the Armijo test, each next one at the minimiser of the
+    /// parabola fitted to the last trial (kept within `BACKTRACK_RANGE` of it; halving after a
+    /// non-finite rollout). Then tries the fitted step of the accepted one too, makes the cheaper
+    /// the nominal and returns its largest input change; `None` below `SMALLEST_STEP`.
     fn line_search(&mut self, (linear, quadratic): (f64, f64)) -> Option<f64> {
+        let (least, most) = BACKTRACK_RANGE;
         let mut alpha = 1.0;
-        for _ in 0..LINE_SEARCH_STEPS {
+        while alpha >= SMALLEST_STEP {
             if !self.rollout_candidate(alpha) {
-                alpha *= 0.5;
+                alpha *= most;
                 continue;
             }
             let decrease = self.nominal.cost - self.candidate.cost;
@@ -393,17 +398,11 @@ impl Bilqr {
                 if let Some(refined) = fitted.filter(|f| worth_refining(*f, alpha)) {
                     self.try_refined_step(refined.min(LARGEST_EXTRAPOLATION * alpha));
                 }
-                let change = self
-                    .nominal
-                    .actions
-                    .iter()
-                    .zip(&self.candidate.actions)
-                    .flat_map(|(old, new)| old.iter().zip(new.iter()).map(|(o, n)| (o - n).abs()))
-                    .fold(0.0, f64::max);
+                let change = largest_difference(&self.nominal.actions, &self.candidate.actions);
                 std::mem::swap(&mut self.nominal, &mut self.candidate);
                 return Some(change);
             }
-            alpha = fitted.map_or(0.5 * alpha, |f| f.clamp(0.1 * alpha, 0.5 * alpha));
+            alpha = fitted.map_or(most * alpha, |f| f.max(least * alpha).min(most * alpha));
         }
         None
     }
@@ -561,14 +560,15 @@ fn symmetric_low_rank_update(
     }
 }
 
-/// The minimiser of the parabola through the cost at step 0 with slope `linear` (the model's,
-/// exact to first order) and the measured `change` at step `alpha`; infinite if that parabola
-/// is not convex, `None` if `linear` is not a descent slope.
-fn parabola_minimiser(linear: f64, alpha: f64, change: f64) -> Option<f64> {
-    if linear >= 0.0 {
+/// The minimiser of the parabola through the cost at step 0 with slope `linear` (the model's
+/// slope, exact when no input bound is active and μ = 0) and the measured `cost_change` at step
+/// `alpha`; infinite if that parabola is not convex, `None` unless `linear` is a finite descent
+/// slope.
+fn parabola_minimiser(linear: f64, alpha: f64, cost_change: f64) -> Option<f64> {
+    if !(linear < 0.0 && linear.is_finite()) {
         return None;
     }
-    let curvature = (change - linear * alpha) / (alpha * alpha);
+    let curvature = (cost_change - linear * alpha) / (alpha * alpha);
     Some(if curvature > 0.0 {
         -linear / (2.0 * curvature)
     } else {
@@ -576,12 +576,20 @@ fn parabola_minimiser(linear: f64, alpha: f64, change: f64) -> Option<f64> {
     })
 }
 
+/// The largest change of any input between two input sequences.
+fn largest_difference(old: &[DVector<f64>], new: &[DVector<f64>]) -> f64 {
+    old.iter()
+        .zip(new)
+        .flat_map(|(o, n)| o.iter().zip(n.iter()).map(|(a, b)| (a - b).abs()))
+        .fold(0.0, f64::max)
+}
+
 /// Whether the fitted step lies far enough from the accepted `alpha` to be worth a rollout. The
 /// Gauss–Newton model misjudges the curvature of the belief cost consistently along a plan's
 /// step (cart-pole SysID: realised over predicted decrease 1.54 for ten iterations in a row, or
 /// 0.2 with the step overshooting), and without the fitted step those plans converge linearly.
 fn worth_refining(fitted: f64, alpha: f64) -> bool {
-    !(REFINE_BELOW * alpha..=alpha / REFINE_BELOW).contains(&fitted)
+    !(REFINE_OUTSIDE_RATIO * alpha..=alpha / REFINE_OUTSIDE_RATIO).contains(&fitted)
 }
 
 /// Raises the Levenberg term; false once it passes its cap.
@@ -639,5 +647,8 @@ mod tests {
         }
         assert_eq!(parabola_minimiser(-2.0, 1.0, -2.5), Some(f64::INFINITY));
         assert_eq!(parabola_minimiser(0.5, 1.0, 0.1), None);
+        assert_eq!(parabola_minimiser(0.0, 1.0, 0.1), None);
+        assert_eq!(parabola_minimiser(f64::NEG_INFINITY, 1.0, 0.1), None);
+        assert_eq!(parabola_minimiser(f64::NAN, 1.0, 0.1), None);
     }
 }
