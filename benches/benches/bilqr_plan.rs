@@ -64,10 +64,13 @@ fn warm_plans_of_task(c: &mut Criterion, group_name: &str, task_cost: TaskCost) 
                 step += 1;
             })
         });
-        println!(
-            "{group_name}/{name}: {:.2} iterations per plan over {plans} plans, terminations {terminations:?}",
-            iterations as f64 / plans as f64
-        );
+        // A benchmark left out by a name filter ran no plans.
+        if plans > 0 {
+            println!(
+                "{group_name}/{name}: {:.2} iterations per plan over {plans} plans, terminations {terminations:?}",
+                iterations as f64 / plans as f64
+            );
+        }
     }
     group.finish();
 }
