@@ -1,5 +1,6 @@
 //! Runs 30 warm-started BiLQR plans on one plant, for instruction-count profiles
-//! (`valgrind --tool=callgrind target/release/examples/profile_plans cartpole [partial]`).
+//! (`valgrind --tool=callgrind target/release/examples/profile_plans cartpole [full|partial]
+//! [quadratic|trace|logdet]`).
 
 use domains::{Domain, Observability};
 use miac_benches::{belief_sequence, plant, sysid_cost};
@@ -18,7 +19,12 @@ fn main() {
     };
     let plant = plant(domain, observability);
     let beliefs = belief_sequence(&plant, 30);
-    let cost = sysid_cost(plant.as_ref(), UncertaintyMeasure::Quadratic);
+    let measure = match std::env::args().nth(3).as_deref() {
+        Some("trace") => UncertaintyMeasure::Trace,
+        Some("logdet") => UncertaintyMeasure::Logdet,
+        _ => UncertaintyMeasure::Quadratic,
+    };
+    let cost = sysid_cost(plant.as_ref(), measure);
     let mut bilqr = Bilqr::new(plant.clone(), cost, BilqrSettings::default());
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let iterations: usize = beliefs

@@ -232,7 +232,7 @@ fn warm_sysid_iterations(observability: Observability) -> f64 {
 
 /// The Gauss–Newton model misjudges SysID's curvature along a step by a steady factor, so with
 /// halving alone these plans converged linearly: 7.05 iterations a plan with full observation,
-/// 19.8 with partial. With the line search's fitted step: 4.38 and 12.5.
+/// 19.8 with partial. With the line search's fitted step: 4.38 and 12.7.
 #[test]
 fn fitted_steps_keep_cartpole_sysid_plans_short() {
     for (observability, most) in [(Observability::Full, 5.5), (Observability::Partial, 15.0)] {

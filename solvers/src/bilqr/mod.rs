@@ -40,6 +40,10 @@ const BACKTRACK_RANGE: (f64, f64) = (0.1, 0.5);
 const REFINE_OUTSIDE_RATIO: f64 = 0.75;
 /// And never beyond this many times the accepted step.
 const LARGEST_EXTRAPOLATION: f64 = 4.0;
+/// A step accepted only after backtracking below this was far shorter than the model's, so the
+/// Levenberg term rises as after a failed step (a trust region's rule for a poor model). On 31
+/// cart-pole plans: trace 772 → 674 iterations, partial logdet 560 → 447, quadratic unchanged.
+const SHORT_STEP: f64 = 1.0 / 16.0;
 /// Fraction of the predicted decrease a step must realise.
 const ARMIJO: f64 = 1e-4;
 
@@ -204,10 +208,16 @@ impl Bilqr {
                 break Termination::Converged;
             }
             match self.line_search(predicted) {
-                Some(change) => {
+                Some((change, alpha)) => {
                     linearised = false;
                     self.cost_history.push(self.nominal.cost);
-                    lower(&mut mu, &mut mu_factor);
+                    if alpha < SHORT_STEP {
+                        if !raise(&mut mu, &mut mu_factor) {
+                            mu = MU_MAX;
+                        }
+                    } else {
+                        lower(&mut mu, &mut mu_factor);
+                    }
                     if change < self.settings.tolerance {
                         break Termination::Converged;
                     }
@@ -382,8 +392,9 @@ impl Bilqr {
     /// Tries steps from 1 until one passes the Armijo test, each next one at the minimiser of the
     /// parabola fitted to the last trial (kept within `BACKTRACK_RANGE` of it; halving after a
     /// non-finite rollout). Then tries the fitted step of the accepted one too, makes the cheaper
-    /// the nominal and returns its largest input change; `None` below `SMALLEST_STEP`.
-    fn line_search(&mut self, (linear, quadratic): (f64, f64)) -> Option<f64> {
+    /// the nominal and returns its largest input change with the backtracked step size; `None`
+    /// below `SMALLEST_STEP`.
+    fn line_search(&mut self, (linear, quadratic): (f64, f64)) -> Option<(f64, f64)> {
         let (least, most) = BACKTRACK_RANGE;
         let mut alpha = 1.0;
         while alpha >= SMALLEST_STEP {
@@ -400,7 +411,7 @@ impl Bilqr {
                 }
                 let change = largest_difference(&self.nominal.actions, &self.candidate.actions);
                 std::mem::swap(&mut self.nominal, &mut self.candidate);
-                return Some(change);
+                return Some((change, alpha));
             }
             alpha = fitted.map_or(most * alpha, |f| f.max(least * alpha).min(most * alpha));
         }
