@@ -17,7 +17,6 @@ const CHUNK: usize = 64;
 
 /// Workspace for `w ↦ w Dσ` on the rows of a matrix, at one joint size `n`.
 pub struct CovarianceMapProduct {
-    layout: VechLayout,
     g: DMatrix<f64>,
     /// A batch of `c` rows as the c×n×n tensor `W[ρ, i, j]`, then `R`.
     tensor: Vec<f64>,
@@ -28,18 +27,24 @@ pub struct CovarianceMapProduct {
 impl CovarianceMapProduct {
     pub fn new(n: usize) -> Self {
         Self {
-            layout: VechLayout::new(n),
             g: DMatrix::zeros(n, n),
             tensor: vec![0.0; CHUNK * n * n],
             half_mapped: vec![0.0; CHUNK * n * n],
         }
     }
 
-    /// `out = source · Dσ`, both with m columns, `Dσ` of the belief transition `step`.
-    pub fn apply(&mut self, step: &BeliefStep, source: MatRef<'_, f64>, mut out: MatMut<'_, f64>) {
+    /// `out = source · Dσ`, both with m columns in `layout`'s order, `Dσ` of the belief
+    /// transition `step`.
+    pub fn apply(
+        &mut self,
+        layout: &VechLayout,
+        step: &BeliefStep,
+        source: MatRef<'_, f64>,
+        mut out: MatMut<'_, f64>,
+    ) {
         step.covariance_map(&mut self.g);
         let n = self.g.nrows();
-        debug_assert_eq!(source.ncols(), self.layout.len());
+        debug_assert_eq!(source.ncols(), layout.len());
         debug_assert_eq!(source.shape(), out.shape());
         for first in (0..source.nrows()).step_by(CHUNK) {
             let c = CHUNK.min(source.nrows() - first);
@@ -48,7 +53,7 @@ impl CovarianceMapProduct {
                 &mut self.half_mapped[..c * n * n],
             );
             // Element (ρ, i, j) at ρ + c (i + n j): a c×n block per j, or one (c n)×n matrix.
-            for (p, &(i, j)) in self.layout.pairs().iter().enumerate() {
+            for (p, &(i, j)) in layout.pairs().iter().enumerate() {
                 let rows = source.col(p).subrows(first, c);
                 let scale = if i == j { 1.0 } else { 0.5 };
                 for (rho, v) in rows.iter().enumerate() {
@@ -76,7 +81,7 @@ impl CovarianceMapProduct {
                     g,
                 );
             }
-            for (p, &(k, l)) in self.layout.pairs().iter().enumerate() {
+            for (p, &(k, l)) in layout.pairs().iter().enumerate() {
                 let column = out.as_mut().col_mut(p).subrows_mut(first, c);
                 let at = |rho: usize, i: usize, j: usize| tensor[rho + c * (i + n * j)];
                 if k == l {
@@ -131,7 +136,7 @@ mod tests {
         let expected = &source * a_tilde.view((n, n), (m, m));
         let mut map = CovarianceMapProduct::new(n);
         let mut out = DMatrix::zeros(rows, m);
-        map.apply(&step, view(&source), view_mut(&mut out));
+        map.apply(dynamics.layout(), &step, view(&source), view_mut(&mut out));
         let error = (&out - &expected).amax();
         assert!(error <= 1e-12 * expected.amax(), "error {error}");
     }

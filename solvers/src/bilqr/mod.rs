@@ -307,7 +307,7 @@ impl Bilqr {
     /// Gains `k_t`, `K_t` with regularisation `mu`; `None` if some `Q_aa + μI` is not positive
     /// definite on the free inputs. Returns the predicted decrease terms `(Σ kᵀQ_a, Σ ½kᵀQ_aa k)`.
     fn backward_pass(&mut self, mu: f64) -> Option<(f64, f64)> {
-        let (horizon, n) = (self.nominal.actions.len(), self.dynamics.n());
+        let horizon = self.nominal.actions.len();
         self.objective
             .terminal_derivatives(&self.nominal.beliefs[horizon], &mut self.derivatives);
         self.v_b.copy_from(&self.derivatives.l_b);
@@ -330,7 +330,7 @@ impl Bilqr {
             belief_gauss_newton(
                 &self.v_bb,
                 a_t,
-                n,
+                &self.dynamics,
                 &self.nominal.steps[t],
                 &mut self.covariance_map,
                 &mut self.va,
@@ -500,14 +500,13 @@ const SMALLEST_MAPPED_ROWS: usize = 20;
 fn belief_gauss_newton(
     v: &DMatrix<f64>,
     a_tilde: &DMatrix<f64>,
-    n: usize,
+    dynamics: &BeliefDynamics,
     step: &BeliefStep,
     covariance_map: &mut CovarianceMapProduct,
     va: &mut DMatrix<f64>,
     q_bb: &mut DMatrix<f64>,
 ) {
-    let nb = v.nrows();
-    let m = nb - n;
+    let (n, m) = (dynamics.n(), dynamics.layout().len());
     let (v, a_tilde) = (view(v), view(a_tilde));
     let (mut va, mut q) = (view_mut(va), view_mut(q_bb));
     if m < SMALLEST_BLOCKED_COVARIANCE {
@@ -518,7 +517,8 @@ fn belief_gauss_newton(
     let (a_mean, a_cov) = (a_tilde.subcols(0, n), a_tilde.submatrix(n, n, m, m));
     set_block_product(va.as_mut().subcols_mut(0, n), Rectangular, v, a_mean);
     if n >= SMALLEST_MAPPED_ROWS {
-        covariance_map.apply(step, v.subcols(n, m), va.as_mut().subcols_mut(n, m));
+        let (source, out) = (v.subcols(n, m), va.as_mut().subcols_mut(n, m));
+        covariance_map.apply(dynamics.layout(), step, source, out);
     } else {
         let va_cov = va.as_mut().subcols_mut(n, m);
         set_block_product(va_cov, Rectangular, v.subcols(n, m), a_cov);
