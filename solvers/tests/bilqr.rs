@@ -1,5 +1,5 @@
 //! BiLQR's optimiser: exact on a linear-quadratic problem, monotone on every plant, inside the
-//! bounds.
+//! bounds, and few iterations a plan on the cart-pole's SysID.
 
 mod common;
 

@@ -1,5 +1,6 @@
-//! Shared by the MPC, regression and BiLQR tests: a rollout with the harness's structure (truth from the
-//! prior, separate noise streams per seed), the MIAC costs of SPEC §3 and a linear test plant.
+//! Shared by the MPC, regression and BiLQR tests: a rollout with the harness's structure (truth
+//! from the prior, separate noise streams per seed), the MIAC costs of SPEC §3 and a linear test
+//! plant.
 
 #![allow(dead_code)]
 
