@@ -105,7 +105,7 @@ pub struct Bilqr {
     upper: DVector<f64>,
     deviation: DVector<f64>,
     q_aa_k: DVector<f64>,
-    low_rank_sums: Vec<f64>,
+    low_rank_workspace: Vec<f64>,
 }
 
 impl Bilqr {
@@ -144,7 +144,7 @@ impl Bilqr {
             upper: DVector::zeros(na),
             deviation: DVector::zeros(nb),
             q_aa_k: DVector::zeros(na),
-            low_rank_sums: vec![0.0; 2 * nb],
+            low_rank_workspace: vec![0.0; 2 * nb * (na + 1)],
             dynamics,
             plant,
             settings,
@@ -383,7 +383,7 @@ impl Bilqr {
                 &self.kq,
                 &self.q_ab,
                 &mut self.v_bb,
-                &mut self.low_rank_sums,
+                &mut self.low_rank_workspace,
             );
         }
         Some((linear, quadratic))
@@ -533,19 +533,29 @@ fn belief_gauss_newton(
 }
 
 /// `out = base + Xᵀ Y + Zᵀ X` for thin `X`, `Y`, `Z` (na×nb), computed on the upper triangle
-/// and mirrored. Column by column, the two rank-na sums run over the rows in `sums` (2·nb long)
-/// with the input index outermost, so the inner loops are over contiguous rows.
+/// and mirrored. `X` and `Z` are copied transposed into `workspace` (2·nb·(na + 1) long), so
+/// that, column by column, the two rank-na sums run over contiguous rows with the input index
+/// outermost.
 fn symmetric_low_rank_update(
     base: &DMatrix<f64>,
     x: &DMatrix<f64>,
     y: &DMatrix<f64>,
     z: &DMatrix<f64>,
     out: &mut DMatrix<f64>,
-    sums: &mut [f64],
+    workspace: &mut [f64],
 ) {
     let (rank, nb) = x.shape();
-    let (xs, ys, zs) = (x.as_slice(), y.as_slice(), z.as_slice());
+    let (xs, ys) = (x.as_slice(), y.as_slice());
     let (base, out) = (base.as_slice(), out.as_mut_slice());
+    let (x_t, rest) = workspace.split_at_mut(rank * nb);
+    let (z_t, sums) = rest.split_at_mut(rank * nb);
+    for (t, m) in [(&mut *x_t, x), (&mut *z_t, z)] {
+        for (i, column) in m.as_slice().chunks_exact(rank).enumerate() {
+            for (r, v) in column.iter().enumerate() {
+                t[r * nb + i] = *v;
+            }
+        }
+    }
     let (xy, zx) = sums.split_at_mut(nb);
     for j in 0..nb {
         let (xy, zx) = (&mut xy[..=j], &mut zx[..=j]);
@@ -553,12 +563,9 @@ fn symmetric_low_rank_update(
         zx.fill(0.0);
         for r in 0..rank {
             let (y_rj, x_rj) = (ys[j * rank + r], xs[j * rank + r]);
-            let rows = xs
-                .iter()
-                .skip(r)
-                .step_by(rank)
-                .zip(zs.iter().skip(r).step_by(rank));
-            for ((a, b), (x_ri, z_ri)) in xy.iter_mut().zip(zx.iter_mut()).zip(rows) {
+            let (x_r, z_r) = (&x_t[r * nb..=r * nb + j], &z_t[r * nb..=r * nb + j]);
+            for ((a, b), (x_ri, z_ri)) in xy.iter_mut().zip(zx.iter_mut()).zip(x_r.iter().zip(z_r))
+            {
                 *a += x_ri * y_rj;
                 *b += z_ri * x_rj;
             }
