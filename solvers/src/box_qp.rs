@@ -116,15 +116,27 @@ impl BoxQp {
         if k == 0 {
             return;
         }
-        let rhs = &mut self.rhs[k];
+        let factor = self.factors[k].as_ref().expect("factored by solve");
         let free_rows = free_indices(&self.free);
+        if k == 1 {
+            // nalgebra's two triangular solves of one unknown are these two divisions, without
+            // their set-up for each of the nb columns (cart-pole: 3.4k instructions a call).
+            let i = self
+                .free
+                .iter()
+                .position(|f| *f)
+                .expect("one input is free");
+            let l = factor.l_dirty()[(0, 0)];
+            for (o, v) in out.row_mut(i).iter_mut().zip(b.row(i).iter()) {
+                *o = -(v / l / l);
+            }
+            return;
+        }
+        let rhs = &mut self.rhs[k];
         for (slot, i) in free_rows.clone().enumerate() {
             rhs.row_mut(slot).copy_from(&b.row(i));
         }
-        self.factors[k]
-            .as_ref()
-            .expect("factored by solve")
-            .solve_mut(rhs);
+        factor.solve_mut(rhs);
         for (slot, i) in free_rows.enumerate() {
             for (o, r) in out.row_mut(i).iter_mut().zip(rhs.row(slot).iter()) {
                 *o = -r;
@@ -189,4 +201,56 @@ fn project(x: &mut DVector<f64>, lo: &DVector<f64>, hi: &DVector<f64>) {
 
 fn free_indices(free: &[bool]) -> impl Iterator<Item = usize> + Clone + '_ {
     free.iter().enumerate().filter(|(_, f)| **f).map(|(i, _)| i)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `H = [[4, 1], [1, 2.7]]`, `B` 2×40.
+    fn problem() -> (DMatrix<f64>, DMatrix<f64>) {
+        let h = DMatrix::from_row_slice(2, 2, &[4.0, 1.0, 1.0, 2.7]);
+        let b = DMatrix::from_fn(2, 40, |i, j| (1 + i + 3 * j) as f64 / 7.0 - 0.9);
+        (h, b)
+    }
+
+    #[test]
+    fn without_active_bounds_it_is_the_newton_step_and_gain() {
+        let (h, b) = problem();
+        let g = DVector::from_vec(vec![1.0, -2.0]);
+        let wide = DVector::from_element(2, 100.0);
+        let mut qp = BoxQp::new(2, 40);
+        let mut x = DVector::zeros(2);
+        qp.solve(&h, &g, &(-&wide), &wide, &mut x).unwrap();
+        let inverse = h.clone().try_inverse().unwrap();
+        assert!((&x + &inverse * &g).amax() < 1e-12, "{x}");
+        let mut gain = DMatrix::zeros(2, 40);
+        qp.feedback(&b, &mut gain);
+        assert!((&gain + &inverse * &b).amax() < 1e-12, "{gain}");
+    }
+
+    /// The gradient pushes input 0 onto its upper bound: its gain row is zero and input 1's is
+    /// nalgebra's Cholesky solve of the 1×1 free block, to the bit.
+    #[test]
+    fn an_input_held_at_a_bound_gets_no_feedback() {
+        let (h, b) = problem();
+        let g = DVector::from_vec(vec![-40.0, 0.5]);
+        let (lo, hi) = (
+            DVector::from_element(2, -1.0),
+            DVector::from_element(2, 1.0),
+        );
+        let mut qp = BoxQp::new(2, 40);
+        let mut x = DVector::zeros(2);
+        qp.solve(&h, &g, &lo, &hi, &mut x).unwrap();
+        assert_eq!(qp.free(), &[false, true]);
+        assert_eq!(x[0], 1.0);
+        let mut gain = DMatrix::zeros(2, 40);
+        qp.feedback(&b, &mut gain);
+        let mut expected = b.rows(1, 1).into_owned();
+        Cholesky::new(h.view((1, 1), (1, 1)).into_owned())
+            .unwrap()
+            .solve_mut(&mut expected);
+        assert_eq!(gain.row(0).amax(), 0.0);
+        assert_eq!(gain.row(1).into_owned(), -expected);
+    }
 }
