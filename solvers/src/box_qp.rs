@@ -121,11 +121,7 @@ impl BoxQp {
         if k == 1 {
             // nalgebra's two triangular solves of one unknown are these two divisions, without
             // their set-up for each of the nb columns (cart-pole: 3.4k instructions a call).
-            let i = self
-                .free
-                .iter()
-                .position(|f| *f)
-                .expect("one input is free");
+            let i = free_rows.clone().next().expect("one input is free");
             let l = factor.l_dirty()[(0, 0)];
             for (o, v) in out.row_mut(i).iter_mut().zip(b.row(i).iter()) {
                 *o = -(v / l / l);
