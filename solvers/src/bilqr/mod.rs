@@ -19,7 +19,7 @@ use rand::RngCore;
 pub use belief_dynamics::{BeliefDynamics, BeliefStep, VechLayout};
 
 use crate::box_qp::BoxQp;
-use crate::dense::{add_product, set_block_product, set_product, view, view_mut};
+use crate::dense::{add_product, set_block_product, set_product, transpose_into, view, view_mut};
 use crate::{
     Belief, BilqrSettings, Cost, Plan, PlanError, PlanReport, Planner, PredictedHorizon,
     Termination,
@@ -105,7 +105,7 @@ pub struct Bilqr {
     upper: DVector<f64>,
     deviation: DVector<f64>,
     q_aa_k: DVector<f64>,
-    low_rank_workspace: Vec<f64>,
+    low_rank: LowRankUpdate,
 }
 
 impl Bilqr {
@@ -144,7 +144,7 @@ impl Bilqr {
             upper: DVector::zeros(na),
             deviation: DVector::zeros(nb),
             q_aa_k: DVector::zeros(na),
-            low_rank_workspace: vec![0.0; 2 * nb * (na + 1)],
+            low_rank: LowRankUpdate::new(nb, na),
             dynamics,
             plant,
             settings,
@@ -377,14 +377,8 @@ impl Bilqr {
             // so V_bb is exactly symmetric.
             self.kq.copy_from(&self.q_ab);
             add_product(&mut self.kq, 1.0, view(&self.q_aa), view(big_k));
-            symmetric_low_rank_update(
-                &self.q_bb,
-                big_k,
-                &self.kq,
-                &self.q_ab,
-                &mut self.v_bb,
-                &mut self.low_rank_workspace,
-            );
+            self.low_rank
+                .apply(&self.q_bb, big_k, &self.kq, &self.q_ab, &mut self.v_bb);
         }
         Some((linear, quadratic))
     }
@@ -532,48 +526,59 @@ fn belief_gauss_newton(
     set_block_product(q_cov, TriangularUpper, a_cov.transpose(), va_cov);
 }
 
-/// `out = base + Xᵀ Y + Zᵀ X` for thin `X`, `Y`, `Z` (na×nb), computed on the upper triangle
-/// and mirrored. `X` and `Z` are copied transposed into `workspace` (2·nb·(na + 1) long), so
-/// that, column by column, the two rank-na sums run over contiguous rows with the input index
-/// outermost.
-fn symmetric_low_rank_update(
-    base: &DMatrix<f64>,
-    x: &DMatrix<f64>,
-    y: &DMatrix<f64>,
-    z: &DMatrix<f64>,
-    out: &mut DMatrix<f64>,
-    workspace: &mut [f64],
-) {
-    let (rank, nb) = x.shape();
-    let (xs, ys) = (x.as_slice(), y.as_slice());
-    let (base, out) = (base.as_slice(), out.as_mut_slice());
-    let (x_t, rest) = workspace.split_at_mut(rank * nb);
-    let (z_t, sums) = rest.split_at_mut(rank * nb);
-    for (t, m) in [(&mut *x_t, x), (&mut *z_t, z)] {
-        for (i, column) in m.as_slice().chunks_exact(rank).enumerate() {
-            for (r, v) in column.iter().enumerate() {
-                t[r * nb + i] = *v;
-            }
+/// The backward pass's update of `V_bb` by rank-na terms, with its buffers sized once.
+struct LowRankUpdate {
+    x_t: DMatrix<f64>,
+    z_t: DMatrix<f64>,
+    /// The two sums of one column, nb each.
+    sums: Vec<f64>,
+}
+
+impl LowRankUpdate {
+    fn new(nb: usize, na: usize) -> Self {
+        Self {
+            x_t: DMatrix::zeros(nb, na),
+            z_t: DMatrix::zeros(nb, na),
+            sums: vec![0.0; 2 * nb],
         }
     }
-    let (xy, zx) = sums.split_at_mut(nb);
-    for j in 0..nb {
-        let (xy, zx) = (&mut xy[..=j], &mut zx[..=j]);
-        xy.fill(0.0);
-        zx.fill(0.0);
-        for r in 0..rank {
-            let (y_rj, x_rj) = (ys[j * rank + r], xs[j * rank + r]);
-            let (x_r, z_r) = (&x_t[r * nb..=r * nb + j], &z_t[r * nb..=r * nb + j]);
-            for ((a, b), (x_ri, z_ri)) in xy.iter_mut().zip(zx.iter_mut()).zip(x_r.iter().zip(z_r))
-            {
-                *a += x_ri * y_rj;
-                *b += z_ri * x_rj;
+
+    /// `out = base + Xᵀ Y + Zᵀ X` for thin `X`, `Y`, `Z` (na×nb), computed on the upper
+    /// triangle and mirrored. `X` and `Z` are read transposed, so that, column by column, the two
+    /// rank-na sums run over contiguous rows with the input index outermost.
+    fn apply(
+        &mut self,
+        base: &DMatrix<f64>,
+        x: &DMatrix<f64>,
+        y: &DMatrix<f64>,
+        z: &DMatrix<f64>,
+        out: &mut DMatrix<f64>,
+    ) {
+        let (rank, nb) = x.shape();
+        transpose_into(&mut self.x_t, x);
+        transpose_into(&mut self.z_t, z);
+        let (xs, ys) = (x.as_slice(), y.as_slice());
+        let (x_t, z_t) = (self.x_t.as_slice(), self.z_t.as_slice());
+        let (base, out) = (base.as_slice(), out.as_mut_slice());
+        let (xy, zx) = self.sums.split_at_mut(nb);
+        for j in 0..nb {
+            let (xy, zx) = (&mut xy[..=j], &mut zx[..=j]);
+            xy.fill(0.0);
+            zx.fill(0.0);
+            for r in 0..rank {
+                let (y_rj, x_rj) = (ys[j * rank + r], xs[j * rank + r]);
+                let (x_r, z_r) = (&x_t[r * nb..=r * nb + j], &z_t[r * nb..=r * nb + j]);
+                let rows = x_r.iter().zip(z_r);
+                for ((a, b), (x_ri, z_ri)) in xy.iter_mut().zip(zx.iter_mut()).zip(rows) {
+                    *a += x_ri * y_rj;
+                    *b += z_ri * x_rj;
+                }
             }
-        }
-        for (i, (a, b)) in xy.iter().zip(zx.iter()).enumerate() {
-            let v = base[j * nb + i] + a + b;
-            out[j * nb + i] = v;
-            out[i * nb + j] = v;
+            for (i, (a, b)) in xy.iter().zip(zx.iter()).enumerate() {
+                let v = base[j * nb + i] + a + b;
+                out[j * nb + i] = v;
+                out[i * nb + j] = v;
+            }
         }
     }
 }
