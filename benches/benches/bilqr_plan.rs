@@ -1,11 +1,18 @@
-//! One warm-started BiLQR plan per plant and task (quadratic measure): each sample plans from
-//! the next belief of an EKF episode, warm-started from the previous sample's plan.
+//! One warm-started BiLQR plan per plant and task, two ways. `bilqr_plan_closed_loop`: the plans
+//! of the rollouts of Tables I and II (`CLOSED_LOOP_SEEDS`), each warm-started from its own previous plan
+//! as in a rollout. `bilqr_plan_warm{,_miac}` (quadratic measure): plans from the beliefs of an
+//! EKF episode under random inputs, each warm-started from the previous belief's plan, whose
+//! first input was not the one applied, so the warm start is off the belief's path (and the
+//! sequence wraps from its last belief to the prior); harder, and kept for comparison.
 
 use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use domains::{Domain, Observability};
-use miac_benches::{belief_sequence, miac_cost, plant, sysid_cost};
+use harness::Registry;
+use miac_benches::{
+    ClosedLoopEpisode, WarmPlanReplay, belief_sequence, experiment, miac_cost, plant, sysid_cost,
+};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use solvers::{Bilqr, BilqrSettings, Cost, Planner, UncertaintyMeasure};
@@ -97,5 +104,38 @@ fn cold_plans(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, warm_plans, cold_plans);
+fn closed_loop_plans(c: &mut Criterion) {
+    let cells = [
+        ("table1/cartpole-full.toml", "n=5 nb=20"),
+        ("table1/cartpole-partial.toml", "n=5 nb=20"),
+        ("table1/aircraft-full.toml", "n=12 nb=90"),
+        ("table1/aircraft-partial.toml", "n=12 nb=90"),
+        ("table2/cartpole-full.toml", "n=5 nb=20"),
+        ("table2/cartpole-partial.toml", "n=5 nb=20"),
+        ("table2/aircraft-full.toml", "n=12 nb=90"),
+        ("table2/aircraft-partial.toml", "n=12 nb=90"),
+    ];
+    let registry = Registry::builtin();
+    let solver = registry.get("bilqr").expect("BiLQR is registered");
+    let mut group = c.benchmark_group("bilqr_plan_closed_loop");
+    for (file, sizes) in cells {
+        let experiment = experiment(file, &registry);
+        let episodes = ClosedLoopEpisode::record_seeds(&experiment.cell, solver);
+        let mut replay = WarmPlanReplay::new(&experiment.cell, solver, &episodes);
+        let name = format!("{} {sizes}", experiment.name);
+        group.bench_function(&name, |b| {
+            b.iter_custom(|plans| replay.time_warm_plans(plans))
+        });
+        if replay.plans > 0 {
+            println!(
+                "bilqr_plan_closed_loop/{name}: {:.2} iterations per plan over {} plans",
+                replay.iterations as f64 / replay.plans as f64,
+                replay.plans
+            );
+        }
+    }
+    group.finish();
+}
+
+criterion_group!(benches, closed_loop_plans, warm_plans, cold_plans);
 criterion_main!(benches);

@@ -2,7 +2,8 @@
 //! experiment files of Tables I and II, so the numbers are those of `miac reproduce`.
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use harness::{Experiment, NoObserver, Registry, Seed, rollout};
+use harness::{NoObserver, Registry, Seed, rollout};
+use miac_benches::experiment;
 
 const CELLS: [&str; 4] = [
     "table2/cartpole-full.toml",
@@ -13,13 +14,10 @@ const CELLS: [&str; 4] = [
 
 fn rollouts(c: &mut Criterion) {
     let registry = Registry::builtin();
-    let experiments = concat!(env!("CARGO_MANIFEST_DIR"), "/../harness/experiments");
     let mut group = c.benchmark_group("rollout_30_steps");
     group.sample_size(10);
     for cell in CELLS {
-        let text =
-            std::fs::read_to_string(format!("{experiments}/{cell}")).expect("experiment file");
-        let experiment = Experiment::from_toml(&text, &registry).expect("valid experiment");
+        let experiment = experiment(cell, &registry);
         for solver in &experiment.solvers {
             let entry = registry.get(solver).expect("registered solver");
             if rollout(&experiment.cell, entry, Seed(0), &mut NoObserver).is_err() {
