@@ -118,6 +118,8 @@ fn closed_loop_plans(c: &mut Criterion) {
     let registry = Registry::builtin();
     let solver = registry.get("bilqr").expect("BiLQR is registered");
     let mut group = c.benchmark_group("bilqr_plan_closed_loop");
+    // 5 s hold 100 samples of the cart-pole's plans but not of the aircraft's.
+    group.sample_size(30);
     for (file, sizes) in cells {
         let experiment = experiment(file, &registry);
         let episodes = ClosedLoopEpisode::record_seeds(&experiment.cell, solver);

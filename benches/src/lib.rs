@@ -259,3 +259,42 @@ fn fresh_planner(cell: &Cell, solver: &SolverEntry) -> Box<dyn Planner> {
         .expect("the solver applies to the cell")
         .planner
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cartpole_episodes(registry: &Registry) -> (Experiment, Vec<ClosedLoopEpisode>) {
+        let experiment = experiment("table1/cartpole-full.toml", registry);
+        let solver = registry.get("bilqr").expect("BiLQR is registered");
+        let episodes = (0..2)
+            .map(|seed| ClosedLoopEpisode::record(&experiment.cell, solver, Seed(seed)))
+            .collect();
+        (experiment, episodes)
+    }
+
+    #[test]
+    fn replay_makes_the_rollouts_warm_plans_across_episodes() {
+        let registry = Registry::builtin();
+        let (experiment, episodes) = cartpole_episodes(&registry);
+        let solver = registry.get("bilqr").expect("BiLQR is registered");
+        let mut replay = WarmPlanReplay::new(&experiment.cell, solver, &episodes);
+        let per_pass = replay.warm_plans_per_pass();
+        assert_eq!(per_pass, 2 * 29);
+        // Into the second pass: every episode restarts cold, untimed, and each input is checked.
+        replay.time_warm_plans(per_pass + 3);
+        assert_eq!(replay.plans as u64, per_pass + 3);
+        assert!(replay.iterations >= replay.plans);
+    }
+
+    #[test]
+    #[should_panic(expected = "the replay left the rollout")]
+    fn replay_notices_a_plan_the_rollout_did_not_make() {
+        let registry = Registry::builtin();
+        let (experiment, mut episodes) = cartpole_episodes(&registry);
+        episodes[1].actions[4][0] += 1e-12;
+        let solver = registry.get("bilqr").expect("BiLQR is registered");
+        let mut replay = WarmPlanReplay::new(&experiment.cell, solver, &episodes);
+        replay.time_warm_plans(replay.warm_plans_per_pass());
+    }
+}
