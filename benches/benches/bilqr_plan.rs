@@ -1,17 +1,20 @@
-//! One warm-started BiLQR plan per plant and task, two ways. `bilqr_plan_closed_loop`: the plans
-//! of the rollouts of Tables I and II (`CLOSED_LOOP_SEEDS`), each warm-started from its own previous plan
-//! as in a rollout. `bilqr_plan_warm{,_miac}` (quadratic measure): plans from the beliefs of an
-//! EKF episode under random inputs, each warm-started from the previous belief's plan, whose
-//! first input was not the one applied, so the warm start is off the belief's path (and the
-//! sequence wraps from its last belief to the prior); harder, and kept for comparison.
+//! One BiLQR plan, three ways. `bilqr_plan_closed_loop`: the warm-started plans of the rollouts
+//! of every cell of Tables I and II on seeds `CLOSED_LOOP_SEEDS`, each warm-started from its own
+//! previous plan as in a rollout. `bilqr_plan_warm{,_miac}` (quadratic measure): plans from the
+//! beliefs of an EKF episode under random inputs, each warm-started from the previous belief's
+//! plan, whose first input was not the one applied, so the warm start is off the belief's path
+//! (and the sequence wraps from its last belief to the prior); harder, kept for comparison.
+//! `bilqr_plan_cold`: a fresh planner per plan.
 
 use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use domains::{Domain, Observability};
 use harness::Registry;
+use harness::reproduce::{CELLS, Role};
 use miac_benches::{
-    ClosedLoopEpisode, WarmPlanReplay, belief_sequence, experiment, miac_cost, plant, sysid_cost,
+    CLOSED_LOOP_SEEDS, ClosedLoopEpisode, WarmPlanReplay, belief_sequence, load_cell, miac_cost,
+    plant, sizes, sysid_cost,
 };
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -105,36 +108,29 @@ fn cold_plans(c: &mut Criterion) {
 }
 
 fn closed_loop_plans(c: &mut Criterion) {
-    let cells = [
-        ("table1/cartpole-full.toml", "n=5 nb=20"),
-        ("table1/cartpole-partial.toml", "n=5 nb=20"),
-        ("table1/aircraft-full.toml", "n=12 nb=90"),
-        ("table1/aircraft-partial.toml", "n=12 nb=90"),
-        ("table2/cartpole-full.toml", "n=5 nb=20"),
-        ("table2/cartpole-partial.toml", "n=5 nb=20"),
-        ("table2/aircraft-full.toml", "n=12 nb=90"),
-        ("table2/aircraft-partial.toml", "n=12 nb=90"),
-    ];
     let registry = Registry::builtin();
     let solver = registry.get("bilqr").expect("BiLQR is registered");
     let mut group = c.benchmark_group("bilqr_plan_closed_loop");
     // 5 s hold 100 samples of the cart-pole's plans but not of the aircraft's.
     group.sample_size(30);
-    for (file, sizes) in cells {
-        let experiment = experiment(file, &registry);
-        let episodes = ClosedLoopEpisode::record_seeds(&experiment.cell, solver);
-        let mut replay = WarmPlanReplay::new(&experiment.cell, solver, &episodes);
-        let name = format!("{} {sizes}", experiment.name);
+    let tables = CELLS
+        .iter()
+        .filter(|(_, role)| matches!(role, Role::TableOne | Role::TableTwo));
+    for (file, _) in tables {
+        let experiment = load_cell(file, &registry);
+        let cell = &experiment.cell;
+        let episodes = ClosedLoopEpisode::record_seeds(cell, solver, CLOSED_LOOP_SEEDS);
+        let mut replay = WarmPlanReplay::new(cell, solver, &episodes);
+        let name = format!("{} {}", experiment.name, sizes(cell.plant.as_ref()));
         group.bench_function(&name, |b| {
             b.iter_custom(|plans| replay.time_warm_plans(plans))
         });
-        if replay.plans > 0 {
-            println!(
-                "bilqr_plan_closed_loop/{name}: {:.2} iterations per plan over {} plans",
-                replay.iterations as f64 / replay.plans as f64,
-                replay.plans
-            );
-        }
+        let iterations: usize = episodes.iter().map(|e| e.warm_iterations()).sum();
+        let plans: usize = episodes.iter().map(|e| e.warm_plans()).sum();
+        println!(
+            "bilqr_plan_closed_loop/{name}: {:.2} iterations per plan over its {plans} warm plans",
+            iterations as f64 / plans as f64
+        );
     }
     group.finish();
 }

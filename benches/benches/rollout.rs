@@ -3,7 +3,7 @@
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use harness::{NoObserver, Registry, Seed, rollout};
-use miac_benches::experiment;
+use miac_benches::load_cell;
 
 const CELLS: [&str; 4] = [
     "table2/cartpole-full.toml",
@@ -17,7 +17,7 @@ fn rollouts(c: &mut Criterion) {
     let mut group = c.benchmark_group("rollout_30_steps");
     group.sample_size(10);
     for cell in CELLS {
-        let experiment = experiment(cell, &registry);
+        let experiment = load_cell(cell, &registry);
         for solver in &experiment.solvers {
             let entry = registry.get(solver).expect("registered solver");
             if rollout(&experiment.cell, entry, Seed(0), &mut NoObserver).is_err() {

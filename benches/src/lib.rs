@@ -1,13 +1,17 @@
-//! Shared set-up of the benchmarks: the five plants, the paper's costs and realistic beliefs
-//! (an EKF run under random inputs), so each layer is timed on the states it meets in a rollout.
+//! Shared set-up of the benchmarks: the five plants, the paper's costs, plausible beliefs (an
+//! EKF run under random inputs) for timing one layer on its own, and the replay of the harness's
+//! own rollouts, which times BiLQR's plans on exactly the beliefs and warm starts they met there.
 
+use std::ops::Range;
+use std::path::Path;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use domains::{Domain, Observability, Plant, build_plant};
+use harness::reproduce::load_experiment;
 use harness::{
-    Cell, Experiment, Registry, RolloutObserver, Seed, SeedStreams, SolverContext, SolverEntry,
-    StepRecord, rollout,
+    Cell, Experiment, Registry, RolloutObserver, Seed, SeedStreams, SolverEntry, StepRecord,
+    rollout,
 };
 use nalgebra::DVector;
 use rand::SeedableRng;
@@ -98,20 +102,28 @@ pub fn belief_sequence(plant: &Arc<dyn Plant>, steps: usize) -> Vec<Belief> {
     beliefs
 }
 
-/// An experiment file of Tables I and II (`harness/experiments/<cell>`), as `miac reproduce`
-/// reads it.
-pub fn experiment(cell: &str, registry: &Registry) -> Experiment {
-    let experiments = concat!(env!("CARGO_MANIFEST_DIR"), "/../harness/experiments");
-    let text = std::fs::read_to_string(format!("{experiments}/{cell}")).expect("experiment file");
-    Experiment::from_toml(&text, registry).expect("valid experiment")
+/// An experiment file under `harness/experiments/`, as `miac reproduce` reads it.
+pub fn load_cell(file: &str, registry: &Registry) -> Experiment {
+    let experiments = Path::new(env!("CARGO_MANIFEST_DIR")).join("../harness/experiments");
+    load_experiment(&experiments.join(file), registry, None).expect("a valid experiment file")
 }
 
-/// One seed's rollout as the harness ran it: the belief each step planned from and the input
-/// it applied, so that its plans can be replayed and timed one by one.
+/// `n=… nb=…`: the joint size and the belief size `n + n(n+1)/2`, for benchmark names.
+pub fn sizes(plant: &dyn Plant) -> String {
+    let n = plant.spec().dims.n();
+    format!("n={n} nb={}", n + n * (n + 1) / 2)
+}
+
+/// The seeds whose rollouts the closed-loop benchmarks replay: 4 × 29 warm plans a cell.
+pub const CLOSED_LOOP_SEEDS: Range<u32> = 0..4;
+
+/// One seed's rollout as the harness ran it: the belief each step planned from, the input it
+/// applied and the iterations its plan took, so that its plans can be replayed one by one.
 pub struct ClosedLoopEpisode {
     pub seed: Seed,
     pub beliefs: Vec<Belief>,
     pub actions: Vec<DVector<f64>>,
+    pub iterations: Vec<usize>,
 }
 
 impl RolloutObserver for ClosedLoopEpisode {
@@ -121,37 +133,51 @@ impl RolloutObserver for ClosedLoopEpisode {
 
     fn on_step(&mut self, _record: &StepRecord, belief: &Belief, plan: &Plan) {
         self.actions.push(plan.action.clone());
+        self.iterations.push(plan.report.iterations);
         self.beliefs.push(belief.clone());
     }
 }
 
-/// Seeds whose rollouts the closed-loop benchmarks replay: 116 warm-started plans a cell.
-pub const CLOSED_LOOP_SEEDS: u32 = 4;
-
 impl ClosedLoopEpisode {
-    /// The episodes of seeds `0..CLOSED_LOOP_SEEDS` of a cell.
-    pub fn record_seeds(cell: &Cell, solver: &SolverEntry) -> Vec<Self> {
-        (0..CLOSED_LOOP_SEEDS)
-            .map(|seed| Self::record(cell, solver, Seed(seed)))
-            .collect()
-    }
-
+    /// The rollout of `solver` on `seed` of `cell`, which must apply and run to the end.
     pub fn record(cell: &Cell, solver: &SolverEntry, seed: Seed) -> Self {
         let mut episode = Self {
             seed,
             beliefs: Vec::new(),
             actions: Vec::new(),
+            iterations: Vec::new(),
         };
-        rollout(cell, solver, seed, &mut episode).expect("the solver applies to the cell");
-        // The belief after the last step, or after a failed one, was never planned from.
+        let rollout =
+            rollout(cell, solver, seed, &mut episode).expect("the solver applies to the cell");
+        assert!(
+            rollout.failure.is_none(),
+            "seed {seed:?} failed: {:?}",
+            rollout.failure
+        );
+        // The belief after the last step was never planned from.
         episode.beliefs.truncate(episode.actions.len());
         episode
     }
+
+    pub fn record_seeds(cell: &Cell, solver: &SolverEntry, seeds: Range<u32>) -> Vec<Self> {
+        seeds
+            .map(|seed| Self::record(cell, solver, Seed(seed)))
+            .collect()
+    }
+
+    /// Plans after the first, cold one.
+    pub fn warm_plans(&self) -> usize {
+        self.actions.len() - 1
+    }
+
+    pub fn warm_iterations(&self) -> usize {
+        self.iterations[1..].iter().sum()
+    }
 }
 
-/// Replays closed-loop episodes in turn, each with a fresh planner whose first, cold plan is made
-/// untimed by `start_episode`, and times the warm-started plans that follow: exactly the plans
-/// the rollouts made, which `plan_checked` checks input by input.
+/// Replays closed-loop episodes in turn, each with a fresh planner whose first, cold plan is not
+/// timed, and times the warm-started plans that follow: exactly the plans the rollouts made,
+/// which `plan_checked` checks input by input and iteration by iteration.
 pub struct WarmPlanReplay<'a> {
     cell: &'a Cell,
     solver: &'a SolverEntry,
@@ -160,8 +186,8 @@ pub struct WarmPlanReplay<'a> {
     step: usize,
     planner: Box<dyn Planner>,
     streams: SeedStreams,
+    /// Warm plans timed so far, criterion's warm-up included.
     pub plans: usize,
-    pub iterations: usize,
 }
 
 impl<'a> WarmPlanReplay<'a> {
@@ -179,24 +205,22 @@ impl<'a> WarmPlanReplay<'a> {
             planner: fresh_planner(cell, solver),
             streams: SeedStreams::new(&cell.streams, episodes[0].seed),
             plans: 0,
-            iterations: 0,
         };
+        // Made here rather than by `start_episode`, whose callgrind toggle (see
+        // `time_warm_plans`) would turn the count on outside `time_warm_plans`.
         replay.plan_checked();
         replay
     }
 
     /// Warm-started plans in one pass over the episodes.
     pub fn warm_plans_per_pass(&self) -> u64 {
-        self.episodes
-            .iter()
-            .map(|e| e.actions.len() as u64 - 1)
-            .sum()
+        self.episodes.iter().map(|e| e.warm_plans() as u64).sum()
     }
 
-    /// The total time of the next `count` warm-started plans. Not inlined, nor is
-    /// `start_episode`, so that a profiler can count this one without that one
-    /// (`valgrind --tool=callgrind --toggle-collect='*time_warm_plans*'
-    /// --toggle-collect='*start_episode*'`).
+    /// The total time of the next `count` warm-started plans, wrapping to the first episode after
+    /// the last. Not inlined, nor is `start_episode`, so that callgrind can count the one without
+    /// the other (`--toggle-collect='*time_warm_plans*' --toggle-collect='*start_episode*'`: each
+    /// flips the count on entry and exit).
     #[inline(never)]
     pub fn time_warm_plans(&mut self, count: u64) -> Duration {
         let mut total = Duration::ZERO;
@@ -204,11 +228,8 @@ impl<'a> WarmPlanReplay<'a> {
             if self.step == self.episodes[self.episode].actions.len() {
                 self.start_episode((self.episode + 1) % self.episodes.len());
             }
-            let started = Instant::now();
-            let iterations = self.plan_checked();
-            total += started.elapsed();
+            total += self.plan_checked();
             self.plans += 1;
-            self.iterations += iterations;
         }
         total
     }
@@ -223,39 +244,34 @@ impl<'a> WarmPlanReplay<'a> {
         self.plan_checked();
     }
 
-    /// Plans the current step from its belief, checks the rollout applied the same input, and
-    /// returns the plan's iterations.
-    fn plan_checked(&mut self) -> usize {
+    /// Plans the current step from its belief, checks that the rollout applied the same input
+    /// after as many iterations, and returns the time of the plan alone, as the rollout timed it.
+    fn plan_checked(&mut self) -> Duration {
         let episode = &self.episodes[self.episode];
-        let plan = self
-            .planner
-            .plan(
-                &episode.beliefs[self.step],
-                self.step,
-                &mut self.streams.planner,
-            )
-            .expect("the rollout's plan succeeded");
+        let started = Instant::now();
+        let plan = self.planner.plan(
+            &episode.beliefs[self.step],
+            self.step,
+            &mut self.streams.planner,
+        );
+        let elapsed = started.elapsed();
+        let plan = plan.expect("the rollout's plan succeeded");
+        let here = format!("seed {:?}, step {}", episode.seed, self.step);
         assert_eq!(
             plan.action, episode.actions[self.step],
-            "the replay left the rollout at seed {:?}, step {}",
-            episode.seed, self.step
+            "the replay left the rollout at {here}"
+        );
+        assert_eq!(
+            plan.report.iterations, episode.iterations[self.step],
+            "the replay took other iterations than the rollout at {here}"
         );
         self.step += 1;
-        plan.report.iterations
+        elapsed
     }
 }
 
 fn fresh_planner(cell: &Cell, solver: &SolverEntry) -> Box<dyn Planner> {
-    let spec = cell.plant.spec();
-    let prior = Belief::from_prior(&spec.prior, spec.dims.nx);
-    let context = SolverContext {
-        plant: &cell.plant,
-        cost: &cell.cost,
-        settings: &cell.settings,
-        prior: &prior,
-    };
-    solver
-        .build(&context)
+    cell.build_solver(solver)
         .expect("the solver applies to the cell")
         .planner
 }
@@ -265,11 +281,9 @@ mod tests {
     use super::*;
 
     fn cartpole_episodes(registry: &Registry) -> (Experiment, Vec<ClosedLoopEpisode>) {
-        let experiment = experiment("table1/cartpole-full.toml", registry);
+        let experiment = load_cell("table1/cartpole-full.toml", registry);
         let solver = registry.get("bilqr").expect("BiLQR is registered");
-        let episodes = (0..2)
-            .map(|seed| ClosedLoopEpisode::record(&experiment.cell, solver, Seed(seed)))
-            .collect();
+        let episodes = ClosedLoopEpisode::record_seeds(&experiment.cell, solver, 0..2);
         (experiment, episodes)
     }
 
@@ -281,10 +295,9 @@ mod tests {
         let mut replay = WarmPlanReplay::new(&experiment.cell, solver, &episodes);
         let per_pass = replay.warm_plans_per_pass();
         assert_eq!(per_pass, 2 * 29);
-        // Into the second pass: every episode restarts cold, untimed, and each input is checked.
+        // Into the second pass: every episode restarts cold, untimed, and each plan is checked.
         replay.time_warm_plans(per_pass + 3);
         assert_eq!(replay.plans as u64, per_pass + 3);
-        assert!(replay.iterations >= replay.plans);
     }
 
     #[test]

@@ -28,6 +28,21 @@ pub struct Cell {
     pub streams: StreamKey,
 }
 
+impl Cell {
+    /// `solver` as every rollout of this cell starts it, from the plant's prior; `Err` if it
+    /// does not apply to the cell.
+    pub fn build_solver(&self, solver: &SolverEntry) -> Result<Solver, NotApplicable> {
+        let spec = self.plant.spec();
+        let prior = Belief::from_prior(&spec.prior, spec.dims.nx);
+        solver.build(&SolverContext {
+            plant: &self.plant,
+            cost: &self.cost,
+            settings: &self.settings,
+            prior: &prior,
+        })
+    }
+}
+
 impl std::fmt::Debug for Cell {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Cell")
@@ -167,17 +182,10 @@ pub fn rollout(
     seed: Seed,
     observer: &mut dyn RolloutObserver,
 ) -> Result<Rollout, NotApplicable> {
-    let spec = cell.plant.spec();
-    let prior = Belief::from_prior(&spec.prior, spec.dims.nx);
     let Solver {
         mut planner,
         mut estimator,
-    } = solver.build(&SolverContext {
-        plant: &cell.plant,
-        cost: &cell.cost,
-        settings: &cell.settings,
-        prior: &prior,
-    })?;
+    } = cell.build_solver(solver)?;
     let mut streams = SeedStreams::new(&cell.streams, seed);
     let (initial_state, initial_theta) = cell.plant.sample_truth(&mut streams.truth);
     let mut rollout = Rollout {
@@ -187,7 +195,7 @@ pub fn rollout(
         initial_theta,
         steps: Vec::with_capacity(cell.steps),
         failure: None,
-        final_belief: prior,
+        final_belief: estimator.belief().clone(),
         covariance_repairs: 0,
         planning_time: Duration::ZERO,
     };
