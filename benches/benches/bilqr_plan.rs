@@ -121,15 +121,14 @@ fn closed_loop_plans(c: &mut Criterion) {
         let cell = &experiment.cell;
         let episodes = ClosedLoopEpisode::record_seeds(cell, solver, CLOSED_LOOP_SEEDS);
         let mut replay = WarmPlanReplay::new(cell, solver, &episodes);
-        let name = format!("{} {}", experiment.name, sizes(cell.plant.as_ref()));
+        let name = format!("{} {}", experiment.name, sizes(cell.plant.spec().dims.n()));
         group.bench_function(&name, |b| {
             b.iter_custom(|plans| replay.time_warm_plans(plans))
         });
-        let iterations: usize = episodes.iter().map(|e| e.warm_iterations()).sum();
-        let plans: usize = episodes.iter().map(|e| e.warm_plans()).sum();
+        let plans = replay.warm_plans_per_pass();
         println!(
             "bilqr_plan_closed_loop/{name}: {:.2} iterations per plan over its {plans} warm plans",
-            iterations as f64 / plans as f64
+            replay.warm_iterations_per_pass() as f64 / plans as f64
         );
     }
     group.finish();

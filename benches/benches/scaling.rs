@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use domains::{BilinearPlant, Plant};
-use miac_benches::sysid_cost;
+use miac_benches::{sizes, sysid_cost};
 use solvers::{Belief, Bilqr, BilqrSettings, UncertaintyMeasure};
 
 const PARAMETERS: [usize; 6] = [4, 8, 16, 24, 32, 40];
@@ -32,12 +32,9 @@ fn scaling(c: &mut Criterion) {
     let mut points = Vec::new();
     for ntheta in PARAMETERS {
         let (mut bilqr, b0, n) = one_iteration_planner(ntheta);
-        let nb = n + n * (n + 1) / 2;
-        group.bench_with_input(
-            BenchmarkId::new(format!("n={n} nb={nb}"), ntheta),
-            &ntheta,
-            |b, _| b.iter(|| bilqr.optimise(&b0).expect("finite plan")),
-        );
+        group.bench_with_input(BenchmarkId::new(sizes(n), ntheta), &ntheta, |b, _| {
+            b.iter(|| bilqr.optimise(&b0).expect("finite plan"))
+        });
         let started = Instant::now();
         let repeats = 3;
         for _ in 0..repeats {

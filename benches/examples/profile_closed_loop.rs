@@ -15,11 +15,12 @@ fn main() {
     let solver = registry.get("bilqr").expect("BiLQR is registered");
     let experiment = load_cell(&file, &registry);
     let episodes = ClosedLoopEpisode::record_seeds(&experiment.cell, solver, CLOSED_LOOP_SEEDS);
-    let iterations: usize = episodes.iter().map(|e| e.warm_iterations()).sum();
     let mut replay = WarmPlanReplay::new(&experiment.cell, solver, &episodes);
     let elapsed = replay.time_warm_plans(replay.warm_plans_per_pass());
     println!(
-        "{}: {} warm plans, {iterations} iterations, {elapsed:?}",
-        experiment.name, replay.plans
+        "{}: {} warm plans, {} iterations, {elapsed:?}",
+        experiment.name,
+        replay.plans,
+        replay.warm_iterations_per_pass()
     );
 }

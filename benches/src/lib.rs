@@ -16,7 +16,9 @@ use harness::{
 use nalgebra::DVector;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use solvers::{Belief, Cost, Ekf, Estimator, Plan, Planner, RandomPlanner, UncertaintyMeasure};
+use solvers::{
+    Belief, Cost, Ekf, Estimator, Plan, Planner, RandomPlanner, UncertaintyMeasure, VechLayout,
+};
 
 pub fn plant(domain: Domain, observability: Observability) -> Arc<dyn Plant> {
     Arc::from(build_plant(domain, observability).expect("a catalogued plant"))
@@ -108,10 +110,9 @@ pub fn load_cell(file: &str, registry: &Registry) -> Experiment {
     load_experiment(&experiments.join(file), registry, None).expect("a valid experiment file")
 }
 
-/// `n=… nb=…`: the joint size and the belief size `n + n(n+1)/2`, for benchmark names.
-pub fn sizes(plant: &dyn Plant) -> String {
-    let n = plant.spec().dims.n();
-    format!("n={n} nb={}", n + n * (n + 1) / 2)
+/// `n=… nb=…`: a joint size and its belief size `n + n(n+1)/2`, for benchmark names.
+pub fn sizes(n: usize) -> String {
+    format!("n={n} nb={}", n + VechLayout::new(n).len())
 }
 
 /// The seeds whose rollouts the closed-loop benchmarks replay: 4 × 29 warm plans a cell.
@@ -215,6 +216,11 @@ impl<'a> WarmPlanReplay<'a> {
     /// Warm-started plans in one pass over the episodes.
     pub fn warm_plans_per_pass(&self) -> u64 {
         self.episodes.iter().map(|e| e.warm_plans() as u64).sum()
+    }
+
+    /// The iterations of those plans, as the rollouts recorded them.
+    pub fn warm_iterations_per_pass(&self) -> usize {
+        self.episodes.iter().map(|e| e.warm_iterations()).sum()
     }
 
     /// The total time of the next `count` warm-started plans, wrapping to the first episode after
