@@ -27,26 +27,6 @@ use crate::{
 use covariance_map::CovarianceMapProduct;
 use objective::{Derivatives, Objective};
 
-/// Levenberg schedule of Tassa et al. (2012): factor grows geometrically on failure.
-const MU_MIN: f64 = 1e-6;
-const MU_MAX: f64 = 1e10;
-const MU_FACTOR: f64 = 1.6;
-/// The line search gives up below this step, as plain halving did after 11 tries: a smaller
-/// accepted step would move no input by the tolerance and end the plan as converged.
-const SMALLEST_STEP: f64 = 1.0 / 1024.0;
-/// Each backtracking step is this range of the last, at the fitted parabola's minimiser.
-const BACKTRACK_RANGE: (f64, f64) = (0.1, 0.5);
-/// The fitted step is tried when it lies outside this ratio of the accepted step, either way.
-const REFINE_OUTSIDE_RATIO: f64 = 0.75;
-/// And never beyond this many times the accepted step.
-const LARGEST_EXTRAPOLATION: f64 = 4.0;
-/// A step accepted only after backtracking below this was far shorter than the model's, so the
-/// Levenberg term rises as after a failed step (a trust region's rule for a poor model). On 31
-/// cart-pole plans: trace 772 → 674 iterations, partial logdet 560 → 447, quadratic unchanged.
-const SHORT_STEP: f64 = 1.0 / 16.0;
-/// Fraction of the predicted decrease a step must realise.
-const ARMIJO: f64 = 1e-4;
-
 /// A nominal belief trajectory with its inputs, the EKF steps between its beliefs, and its cost.
 struct Trajectory {
     beliefs: Vec<DVector<f64>>,
@@ -179,8 +159,7 @@ impl Bilqr {
         }
         self.cost_history.clear();
         self.cost_history.push(self.nominal.cost);
-        let mut mu = 0.0_f64;
-        let mut mu_factor = 1.0_f64;
+        let mut levenberg = Levenberg::new(&self.settings);
         let mut iterations = 0;
         let mut linearised = false;
         let termination = loop {
@@ -193,8 +172,8 @@ impl Bilqr {
                 self.linearise_nominal();
                 linearised = true;
             }
-            let Some(predicted) = self.backward_pass(mu) else {
-                if !raise(&mut mu, &mut mu_factor) {
+            let Some(predicted) = self.backward_pass(levenberg.mu) else {
+                if !levenberg.raise() {
                     break Termination::RegularisationExhausted;
                 }
                 continue;
@@ -211,19 +190,17 @@ impl Bilqr {
                 Some((change, alpha)) => {
                     linearised = false;
                     self.cost_history.push(self.nominal.cost);
-                    if alpha < SHORT_STEP {
-                        if !raise(&mut mu, &mut mu_factor) {
-                            mu = MU_MAX;
-                        }
+                    if alpha < self.settings.short_step {
+                        levenberg.raise_at_most_to_cap();
                     } else {
-                        lower(&mut mu, &mut mu_factor);
+                        levenberg.lower();
                     }
                     if change < self.settings.tolerance {
                         break Termination::Converged;
                     }
                 }
                 None => {
-                    if !raise(&mut mu, &mut mu_factor) {
+                    if !levenberg.raise() {
                         break Termination::LineSearchFailed;
                     }
                 }
@@ -384,14 +361,17 @@ impl Bilqr {
     }
 
     /// Tries steps from 1 until one passes the Armijo test, each next one at the minimiser of the
-    /// parabola fitted to the last trial (kept within `BACKTRACK_RANGE` of it; halving after a
-    /// non-finite rollout). Then tries the fitted step of the accepted one too, makes the cheaper
-    /// the nominal and returns its largest input change with the backtracked step size; `None`
-    /// below `SMALLEST_STEP`.
+    /// parabola fitted to the last trial (kept within `backtrack_min` to `backtrack_max` of it;
+    /// `backtrack_max` after a non-finite rollout). Then tries the fitted step of the accepted
+    /// one too, makes the cheaper the nominal and returns its largest input change with the
+    /// backtracked step size; `None` below `smallest_step`.
     fn line_search(&mut self, (linear, quadratic): (f64, f64)) -> Option<(f64, f64)> {
-        let (least, most) = BACKTRACK_RANGE;
+        let s = &self.settings;
+        let (least, most, smallest) = (s.backtrack_min, s.backtrack_max, s.smallest_step);
+        let (armijo, ratio, extrapolation) =
+            (s.armijo, s.refine_outside_ratio, s.largest_extrapolation);
         let mut alpha = 1.0;
-        while alpha >= SMALLEST_STEP {
+        while alpha >= smallest {
             if !self.rollout_candidate(alpha) {
                 alpha *= most;
                 continue;
@@ -399,9 +379,9 @@ impl Bilqr {
             let decrease = self.nominal.cost - self.candidate.cost;
             let predicted = -(alpha * linear + alpha * alpha * quadratic);
             let fitted = parabola_minimiser(linear, alpha, -decrease);
-            if decrease > 0.0 && (predicted <= 0.0 || decrease >= ARMIJO * predicted) {
-                if let Some(refined) = fitted.filter(|f| worth_refining(*f, alpha)) {
-                    self.try_refined_step(refined.min(LARGEST_EXTRAPOLATION * alpha));
+            if decrease > 0.0 && (predicted <= 0.0 || decrease >= armijo * predicted) {
+                if let Some(refined) = fitted.filter(|f| worth_refining(*f, alpha, ratio)) {
+                    self.try_refined_step(refined.min(extrapolation * alpha));
                 }
                 let change = largest_difference(&self.nominal.actions, &self.candidate.actions);
                 std::mem::swap(&mut self.nominal, &mut self.candidate);
@@ -607,27 +587,57 @@ fn largest_difference(old: &[DVector<f64>], new: &[DVector<f64>]) -> f64 {
         .fold(0.0, f64::max)
 }
 
-/// Whether the fitted step lies far enough from the accepted `alpha` to be worth a rollout. The
+/// Whether the fitted step lies outside `[ratio α, α / ratio]` and so is worth a rollout. The
 /// Gauss–Newton model misjudges the curvature of the belief cost consistently along a plan's
 /// step (cart-pole SysID: realised over predicted decrease 1.54 for ten iterations in a row, or
 /// 0.2 with the step overshooting), and without the fitted step those plans converge linearly.
-fn worth_refining(fitted: f64, alpha: f64) -> bool {
-    !(REFINE_OUTSIDE_RATIO * alpha..=alpha / REFINE_OUTSIDE_RATIO).contains(&fitted)
+fn worth_refining(fitted: f64, alpha: f64, ratio: f64) -> bool {
+    !(ratio * alpha..=alpha / ratio).contains(&fitted)
 }
 
-/// Raises the Levenberg term; false once it passes its cap.
-fn raise(mu: &mut f64, factor: &mut f64) -> bool {
-    *factor = (*factor * MU_FACTOR).max(MU_FACTOR);
-    *mu = (*mu * *factor).max(MU_MIN);
-    *mu <= MU_MAX
+/// The Levenberg term μ of `Q_aa + μI` under the schedule of Tassa et al. (2012): μ starts at 0,
+/// and its factor grows geometrically over consecutive failures and shrinks over successes.
+struct Levenberg {
+    mu: f64,
+    factor: f64,
+    /// `mu_min`, `mu_max` and `mu_factor` of the settings.
+    min: f64,
+    max: f64,
+    growth: f64,
 }
 
-/// Lowers the Levenberg term after a successful step; below `MU_MIN` it switches off.
-fn lower(mu: &mut f64, factor: &mut f64) {
-    *factor = (*factor / MU_FACTOR).min(1.0 / MU_FACTOR);
-    *mu *= *factor;
-    if *mu < MU_MIN {
-        *mu = 0.0;
+impl Levenberg {
+    fn new(settings: &BilqrSettings) -> Self {
+        Self {
+            mu: 0.0,
+            factor: 1.0,
+            min: settings.mu_min,
+            max: settings.mu_max,
+            growth: settings.mu_factor,
+        }
+    }
+
+    /// Raises μ after a failure; false once it passes its cap.
+    fn raise(&mut self) -> bool {
+        self.factor = (self.factor * self.growth).max(self.growth);
+        self.mu = (self.mu * self.factor).max(self.min);
+        self.mu <= self.max
+    }
+
+    /// Raises μ as after a failure but keeps it at the cap, for a step that was accepted.
+    fn raise_at_most_to_cap(&mut self) {
+        if !self.raise() {
+            self.mu = self.max;
+        }
+    }
+
+    /// Lowers μ after a successful step; below its smallest value it switches off.
+    fn lower(&mut self) {
+        self.factor = (self.factor / self.growth).min(1.0 / self.growth);
+        self.mu *= self.factor;
+        if self.mu < self.min {
+            self.mu = 0.0;
+        }
     }
 }
 
@@ -658,7 +668,8 @@ impl Planner for Bilqr {
 
 #[cfg(test)]
 mod tests {
-    use super::parabola_minimiser;
+    use super::{Levenberg, parabola_minimiser};
+    use crate::BilqrSettings;
 
     #[test]
     fn parabola_minimiser_finds_the_vertex_from_any_trial_step() {
@@ -673,5 +684,23 @@ mod tests {
         assert_eq!(parabola_minimiser(0.0, 1.0, 0.1), None);
         assert_eq!(parabola_minimiser(f64::NEG_INFINITY, 1.0, 0.1), None);
         assert_eq!(parabola_minimiser(f64::NAN, 1.0, 0.1), None);
+    }
+
+    #[test]
+    fn levenberg_term_grows_geometrically_and_switches_off_below_its_smallest_value() {
+        let mut levenberg = Levenberg::new(&BilqrSettings::default());
+        assert!(levenberg.raise());
+        assert_eq!((levenberg.mu, levenberg.factor), (1e-6, 1.6));
+        assert!(levenberg.raise());
+        assert_eq!(levenberg.factor, 1.6 * 1.6);
+        assert_eq!(levenberg.mu, 1e-6 * (1.6 * 1.6));
+        levenberg.lower();
+        assert_eq!(levenberg.factor, 1.0 / 1.6);
+        levenberg.lower();
+        assert_eq!(levenberg.mu, 0.0);
+        while levenberg.raise() {}
+        assert!(levenberg.mu > 1e10);
+        levenberg.raise_at_most_to_cap();
+        assert_eq!(levenberg.mu, 1e10);
     }
 }
