@@ -220,9 +220,12 @@ mod tests {
         assert_eq!(MpcSettings::default().validate(), Ok(()));
     }
 
+    /// Sets one field of the settings out of its range.
+    type Breaks = fn(&mut BilqrSettings);
+
     #[test]
     fn optimiser_settings_out_of_range_name_their_field() {
-        let cases: [(&str, fn(&mut BilqrSettings)); 10] = [
+        let cases: [(&str, Breaks); 10] = [
             ("bilqr.mu_min", |s| s.mu_min = 0.0),
             ("bilqr.mu_max", |s| s.mu_max = 1e-7),
             ("bilqr.mu_factor", |s| s.mu_factor = 1.0),
@@ -238,9 +241,9 @@ mod tests {
             ("bilqr.short_step", |s| s.short_step = f64::NAN),
             ("bilqr.armijo", |s| s.armijo = 1.0),
         ];
-        for (field, set) in cases {
+        for (field, breaks) in cases {
             let mut settings = BilqrSettings::default();
-            set(&mut settings);
+            breaks(&mut settings);
             let error = settings.validate().expect_err(field);
             assert_eq!(error.field, field);
         }
