@@ -1,12 +1,17 @@
-//! Shared by the MPC, regression and BiLQR tests: a rollout with the harness's structure (truth
-//! from the prior, separate noise streams per seed), the MIAC costs of SPEC §3 and a linear test
-//! plant.
+//! Shared by the solvers' tests: a rollout with the harness's structure (truth from the prior,
+//! separate noise streams per seed), the catalogue's plants, the MIAC costs of SPEC §3, a linear
+//! test plant, and references written independently of `solvers`: the belief dynamics and a
+//! plan's belief cost in textbook form, and the condensed LQ problem of a linear plant with its
+//! box-constrained minimiser certified by the KKT conditions.
 
 #![allow(dead_code)]
 
 use std::sync::Arc;
 
-use domains::{Bounds, Dims, Gaussian, LinearPlant, Plant, PlantSpec, sample_gaussian};
+use domains::{
+    Bounds, Dims, Domain, Gaussian, LinearPlant, Observability, Plant, PlantSpec, build_plant,
+    sample_gaussian,
+};
 use nalgebra::{DMatrix, DVector};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -46,6 +51,28 @@ pub fn rollout(
     cost: &Cost,
     seed: u64,
     steps: usize,
+) -> Outcome {
+    rollout_observed(
+        plant,
+        planner,
+        estimator,
+        cost,
+        seed,
+        steps,
+        &mut |_, _, _| {},
+    )
+}
+
+/// [`rollout`], calling `on_update(t, x, estimator)` after each successful estimator update with
+/// the true state `x` the update's observation was drawn from.
+pub fn rollout_observed(
+    plant: &dyn Plant,
+    planner: &mut dyn Planner,
+    estimator: &mut dyn Estimator,
+    cost: &Cost,
+    seed: u64,
+    steps: usize,
+    on_update: &mut dyn FnMut(usize, &DVector<f64>, &dyn Estimator),
 ) -> Outcome {
     let spec = plant.spec();
     let d = spec.dims;
@@ -88,6 +115,7 @@ pub fn rollout(
             failure = Some((t, e));
             break;
         }
+        on_update(t, &x, &*estimator);
     }
     Outcome {
         theta_true: theta,
@@ -99,6 +127,18 @@ pub fn rollout(
         max_abs_state,
         failure,
     }
+}
+
+/// The five plants of the catalogue (SPEC §2): each domain with each observability it has.
+pub fn catalogue_plants() -> Vec<Arc<dyn Plant>> {
+    [Domain::Cartpole, Domain::CartpoleUpright, Domain::Aircraft]
+        .into_iter()
+        .flat_map(|d| {
+            [Observability::Full, Observability::Partial]
+                .into_iter()
+                .filter_map(move |o| build_plant(d, o).ok().map(Arc::from))
+        })
+        .collect()
 }
 
 /// The MIAC costs of SPEC §3, goal from the plant.
@@ -133,6 +173,14 @@ pub fn mean(values: impl IntoIterator<Item = f64>) -> f64 {
         .into_iter()
         .fold((0.0, 0usize), |(s, n), v| (s + v, n + 1));
     sum / n as f64
+}
+
+/// The mean and its standard error `sd/√n` (SPEC §5).
+pub fn mean_and_standard_error(values: &[f64]) -> (f64, f64) {
+    let n = values.len() as f64;
+    let m = mean(values.iter().copied());
+    let variance = values.iter().map(|v| (v - m) * (v - m)).sum::<f64>() / (n - 1.0);
+    (m, (variance / n).sqrt())
 }
 
 pub fn random_matrix(rng: &mut ChaCha8Rng, rows: usize, cols: usize, scale: f64) -> DMatrix<f64> {
@@ -194,4 +242,188 @@ pub fn linear_plant(rng: &mut ChaCha8Rng, bound: f64) -> (Arc<LinearPlant>, Line
         model.c.clone(),
     );
     (Arc::new(plant), model)
+}
+
+/// One transition of the belief dynamics in textbook form (SPEC §4 "BiLQR"): the mean through
+/// `f̄`, the covariance through the EKF predict and the Joseph update with the
+/// maximum-likelihood observation, from the plant's Jacobians alone and written independently
+/// of `solvers`' buffers.
+pub fn reference_belief_step(
+    plant: &dyn Plant,
+    mean: &DVector<f64>,
+    cov: &DMatrix<f64>,
+    a: &[f64],
+) -> (DVector<f64>, DMatrix<f64>) {
+    let spec = plant.spec();
+    let d = spec.dims;
+    let (nx, n) = (d.nx, d.n());
+    let (x, theta) = mean.as_slice().split_at(nx);
+    let mut next = mean.clone();
+    plant.step(x, theta, a, &mut next.as_mut_slice()[..nx]);
+    let (mut fx, mut ftheta, mut fa) = (
+        DMatrix::zeros(nx, nx),
+        DMatrix::zeros(nx, d.ntheta),
+        DMatrix::zeros(nx, d.na),
+    );
+    plant.dynamics_jacobians(x, theta, a, &mut fx, &mut ftheta, &mut fa);
+    let mut jacobian = DMatrix::identity(n, n);
+    jacobian.view_mut((0, 0), (nx, nx)).copy_from(&fx);
+    jacobian
+        .view_mut((0, nx), (nx, d.ntheta))
+        .copy_from(&ftheta);
+    let predicted = &jacobian * cov * jacobian.transpose() + spec.joint_process_noise();
+    let mut gx = DMatrix::zeros(d.ny, nx);
+    plant.observation_jacobian(&next.as_slice()[..nx], &mut gx);
+    let mut c = DMatrix::zeros(d.ny, n);
+    c.view_mut((0, 0), (d.ny, nx)).copy_from(&gx);
+    let v = &spec.observation_noise;
+    let s = &c * &predicted * c.transpose() + v;
+    let gain = &predicted * c.transpose() * s.cholesky().expect("S ≻ 0").inverse();
+    let l = DMatrix::identity(n, n) - &gain * &c;
+    let posterior = &l * &predicted * l.transpose() + &gain * v * gain.transpose();
+    (next, posterior)
+}
+
+/// The belief-space cost of `actions` from `belief` (SPEC §3): stage costs on the predicted means
+/// and inputs, the terminal mean cost, and `Cost::uncertainty` of the final covariance as a full
+/// matrix. Infinite where logdet meets a Σθθ that is not positive definite.
+pub fn reference_plan_cost(
+    plant: &dyn Plant,
+    cost: &Cost,
+    belief: &Belief,
+    actions: &[DVector<f64>],
+) -> f64 {
+    let nx = plant.spec().dims.nx;
+    let (mut mean, mut cov) = (belief.mean.clone(), belief.cov.clone());
+    let mut total = 0.0;
+    for a in actions {
+        total += cost.stage(&mean.as_slice()[..nx], a.as_slice());
+        (mean, cov) = reference_belief_step(plant, &mean, &cov, a.as_slice());
+    }
+    total += cost.terminal_state(&mean.as_slice()[..nx]);
+    total + cost.uncertainty(&cov, nx).unwrap_or(f64::INFINITY)
+}
+
+/// The control problem of a linear plant over `horizon` steps from `x0` with the parameters
+/// held at `theta`, condensed onto the stacked inputs `u = [a₀; …; a_{N−1}]`: the stacked states
+/// `[x₁; …; x_N]` are `free + Γ u`, and the task's cost is `2 (½ uᵀ H u + gᵀ u)` plus a constant.
+pub struct CondensedLq {
+    pub sensitivity: DMatrix<f64>,
+    pub free: DVector<f64>,
+    pub hessian: DMatrix<f64>,
+    pub gradient: DVector<f64>,
+    pub nx: usize,
+    pub na: usize,
+}
+
+impl CondensedLq {
+    pub fn new(
+        model: &LinearModel,
+        cost: &Cost,
+        horizon: usize,
+        x0: &[f64],
+        theta: &[f64],
+    ) -> Self {
+        let (nx, na) = model.fa.shape();
+        let drift = &model.ftheta * DVector::from_column_slice(theta);
+        let mut free = DVector::zeros(horizon * nx);
+        let mut x = DVector::from_column_slice(x0);
+        for k in 0..horizon {
+            x = &model.fx * &x + &drift;
+            free.rows_mut(k * nx, nx).copy_from(&x);
+        }
+        // Block (k, j) of Γ is ∂x_{k+1}/∂a_j = F_x^{k−j} F_a for j ≤ k.
+        let mut sensitivity = DMatrix::zeros(horizon * nx, horizon * na);
+        let mut block = model.fa.clone();
+        for lag in 0..horizon {
+            for j in 0..horizon - lag {
+                sensitivity
+                    .view_mut(((j + lag) * nx, j * na), (nx, na))
+                    .copy_from(&block);
+            }
+            block = &model.fx * block;
+        }
+        let weights = DVector::from_fn(horizon * nx, |row, _| {
+            if row / nx + 1 == horizon {
+                cost.terminal_weight[row % nx]
+            } else {
+                cost.state_weight[row % nx]
+            }
+        });
+        let goal = DVector::from_fn(horizon * nx, |row, _| cost.goal[row % nx]);
+        let weighted = DMatrix::from_diagonal(&weights) * &sensitivity;
+        let input_weights = DVector::from_fn(horizon * na, |v, _| cost.input_weight[v % na]);
+        let hessian = sensitivity.transpose() * &weighted + DMatrix::from_diagonal(&input_weights);
+        let gradient = weighted.transpose() * (&free - goal);
+        Self {
+            sensitivity,
+            free,
+            hessian,
+            gradient,
+            nx,
+            na,
+        }
+    }
+
+    /// The stacked states `[x₁; …; x_N]` under the stacked inputs `u`.
+    pub fn states(&self, u: &DVector<f64>) -> DVector<f64> {
+        &self.free + &self.sensitivity * u
+    }
+}
+
+/// The minimiser of `½ uᵀ H u + gᵀ u` on `−bound ≤ u ≤ bound` for positive definite `H`, and
+/// which entries sit at a bound. Projected gradient finds the active set; one linear solve on the
+/// free entries then gives the minimiser to rounding, and the KKT conditions certify it.
+pub fn box_qp_reference(
+    h: &DMatrix<f64>,
+    g: &DVector<f64>,
+    bound: f64,
+) -> (DVector<f64>, Vec<bool>) {
+    let nv = g.len();
+    let step = 1.0 / h.clone().symmetric_eigen().eigenvalues.max();
+    let mut u = DVector::zeros(nv);
+    for iteration in 1..=1_000_000 {
+        u = (&u - (h * &u + g) * step).map(|v| v.clamp(-bound, bound));
+        if iteration % 100 != 0 {
+            continue;
+        }
+        let active: Vec<bool> = u.iter().map(|v| v.abs() == bound).collect();
+        if let Some(solution) = solve_on_free_set(h, g, bound, &u, &active) {
+            return (solution, active);
+        }
+    }
+    panic!("projected gradient did not settle on an active set");
+}
+
+/// `u` with its free entries solved exactly, if that satisfies the KKT conditions.
+fn solve_on_free_set(
+    h: &DMatrix<f64>,
+    g: &DVector<f64>,
+    bound: f64,
+    u: &DVector<f64>,
+    active: &[bool],
+) -> Option<DVector<f64>> {
+    let free: Vec<usize> = (0..u.len()).filter(|i| !active[*i]).collect();
+    let mut solution = u.clone();
+    if !free.is_empty() {
+        let h_ff = h.select_rows(&free).select_columns(&free);
+        let mut rhs = -(g + h * u).select_rows(&free);
+        rhs += &h_ff * u.select_rows(&free);
+        let u_f = h_ff.cholesky()?.solve(&rhs);
+        for (slot, i) in free.iter().enumerate() {
+            solution[*i] = u_f[slot];
+        }
+    }
+    let gradient = h * &solution + g;
+    let tolerance = 1e-10 * g.amax().max(1.0);
+    let kkt = (0..u.len()).all(|i| {
+        if !active[i] {
+            solution[i].abs() <= bound && gradient[i].abs() <= tolerance
+        } else if solution[i] > 0.0 {
+            gradient[i] <= tolerance
+        } else {
+            gradient[i] >= -tolerance
+        }
+    });
+    kkt.then_some(solution)
 }
