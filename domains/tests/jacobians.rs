@@ -1,4 +1,6 @@
 //! Every derivative a plant reports matches central finite differences of the function below it.
+//! Output buffers start NaN-filled: the planners reuse theirs, so a plant must write every entry
+//! (zeros included) and one that leaves an entry unwritten fails here.
 
 use domains::{BilinearPlant, Domain, Observability, Plant, build_plant};
 use nalgebra::DMatrix;
@@ -64,9 +66,9 @@ struct Derivatives {
 fn jacobians(plant: &dyn Plant, z: &[f64]) -> Derivatives {
     let d = plant.spec().dims;
     let mut out = Derivatives {
-        fx: DMatrix::zeros(d.nx, d.nx),
-        ftheta: DMatrix::zeros(d.nx, d.ntheta),
-        fa: DMatrix::zeros(d.nx, d.na),
+        fx: DMatrix::from_element(d.nx, d.nx, f64::NAN),
+        ftheta: DMatrix::from_element(d.nx, d.ntheta, f64::NAN),
+        fa: DMatrix::from_element(d.nx, d.na, f64::NAN),
     };
     let (x, rest) = z.split_at(d.nx);
     let (theta, a) = rest.split_at(d.ntheta);
@@ -90,7 +92,7 @@ fn step_in_z(plant: &dyn Plant, z: &[f64]) -> Vec<f64> {
     let d = plant.spec().dims;
     let (x, rest) = z.split_at(d.nx);
     let (theta, a) = rest.split_at(d.ntheta);
-    let mut next = vec![0.0; d.nx];
+    let mut next = vec![f64::NAN; d.nx];
     plant.step(x, theta, a, &mut next);
     next
 }
@@ -119,8 +121,8 @@ fn dynamics_hessians_match_central_differences_of_jacobians() {
     let mut rng = ChaCha8Rng::seed_from_u64(2);
     for plant in all_plants() {
         let d = plant.spec().dims;
-        let mut hessians = vec![DMatrix::zeros(d.nz(), d.nz()); d.nx];
         for _ in 0..20 {
+            let mut hessians = vec![DMatrix::from_element(d.nz(), d.nz(), f64::NAN); d.nx];
             let (x, theta, a) = random_point(plant.as_ref(), &mut rng);
             plant.dynamics_hessians(&x, &theta, &a, &mut hessians);
             let z = [x, theta, a].concat();
@@ -145,10 +147,10 @@ fn observation_jacobians_and_hessians_match_central_differences() {
     let mut rng = ChaCha8Rng::seed_from_u64(3);
     for plant in all_plants() {
         let d = plant.spec().dims;
-        let mut gx = DMatrix::zeros(d.ny, d.nx);
-        let mut hessians = vec![DMatrix::zeros(d.nx, d.nx); d.ny];
+        let mut gx = DMatrix::from_element(d.ny, d.nx, f64::NAN);
+        let mut hessians = vec![DMatrix::from_element(d.nx, d.nx, f64::NAN); d.ny];
         let observe = |x: &[f64]| {
-            let mut o = vec![0.0; d.ny];
+            let mut o = vec![f64::NAN; d.ny];
             plant.observe(x, &mut o);
             o
         };
@@ -165,7 +167,7 @@ fn observation_jacobians_and_hessians_match_central_differences() {
                 );
             }
             let numeric = central_difference(&x, k, |x| {
-                let mut g = DMatrix::zeros(d.ny, d.nx);
+                let mut g = DMatrix::from_element(d.ny, d.nx, f64::NAN);
                 plant.observation_jacobian(x, &mut g);
                 g.as_slice().to_vec()
             });
