@@ -1,4 +1,5 @@
-//! BiLQR's belief Jacobians `∂F/∂b` and `∂F/∂a` against central finite differences of `F`.
+//! BiLQR's belief Jacobians `∂F/∂b` and `∂F/∂a` against central finite differences of `F`, with
+//! every output buffer NaN-filled first so that an entry left unwritten fails.
 
 use domains::{BilinearPlant, Domain, Observability, Plant, build_plant};
 use nalgebra::{DMatrix, DVector};
@@ -121,10 +122,11 @@ fn belief_jacobians_match_central_differences() {
             let a: Vec<f64> = (0..na)
                 .map(|i| rng.random_range(spec.bounds.lower[i]..spec.bounds.upper[i]))
                 .collect();
+            // NaN-filled, so that an entry `step` or `linearize` leaves unwritten fails.
             let (mut next, mut a_tilde, mut b_tilde) = (
-                DVector::zeros(nb),
-                DMatrix::zeros(nb, nb),
-                DMatrix::zeros(nb, na),
+                DVector::from_element(nb, f64::NAN),
+                DMatrix::from_element(nb, nb, f64::NAN),
+                DMatrix::from_element(nb, na, f64::NAN),
             );
             let mut transition = BeliefStep::new(plant);
             dynamics
@@ -133,7 +135,7 @@ fn belief_jacobians_match_central_differences() {
             dynamics.linearize(plant, &transition, &b, &a, &mut a_tilde, &mut b_tilde);
 
             let mut f = |b: &DVector<f64>, a: &[f64]| {
-                let mut out = DVector::zeros(nb);
+                let mut out = DVector::from_element(nb, f64::NAN);
                 dynamics
                     .step(plant, &mut transition, b, a, &mut out)
                     .unwrap();
@@ -170,9 +172,9 @@ fn aircraft_inputs_move_the_covariance() {
     let b = random_belief(plant.as_ref(), &dynamics, &mut rng);
     let nb = dynamics.belief_len();
     let (mut next, mut a_tilde, mut b_tilde) = (
-        DVector::zeros(nb),
-        DMatrix::zeros(nb, nb),
-        DMatrix::zeros(nb, 2),
+        DVector::from_element(nb, f64::NAN),
+        DMatrix::from_element(nb, nb, f64::NAN),
+        DMatrix::from_element(nb, 2, f64::NAN),
     );
     let mut transition = BeliefStep::new(plant.as_ref());
     dynamics
