@@ -1,25 +1,17 @@
 //! The EKF against the exact Kalman filter on a linear-Gaussian plant, and its covariance
-//! staying symmetric positive definite.
+//! staying symmetric positive definite without repair on every rollout that does not diverge.
+
+mod common;
 
 use std::sync::Arc;
 
+use common::{catalogue_plants, miac_cost, random_matrix, rollout_observed, spd};
 use domains::{Bounds, Dims, Gaussian, LinearPlant, Plant, PlantSpec};
 use nalgebra::{DMatrix, DVector};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
-use solvers::{Belief, Ekf, Estimator};
-
-fn random_matrix(rng: &mut ChaCha8Rng, rows: usize, cols: usize, scale: f64) -> DMatrix<f64> {
-    DMatrix::from_fn(rows, cols, |_, _| {
-        scale * rng.sample::<f64, _>(StandardNormal)
-    })
-}
-
-fn spd(rng: &mut ChaCha8Rng, n: usize) -> DMatrix<f64> {
-    let m = random_matrix(rng, n, n, 0.5);
-    &m * m.transpose() + DMatrix::identity(n, n) * 0.1
-}
+use solvers::{Belief, Ekf, Estimator, RandomPlanner};
 
 /// x' = F_x x + F_θ θ + F_a a with 3 states, 2 parameters, 2 inputs, 2 observations.
 fn linear_plant(rng: &mut ChaCha8Rng) -> LinearPlant {
@@ -142,4 +134,70 @@ fn ekf_matches_kalman_filter_on_linear_plant() {
             "step {step}: covariance differs by {cov_diff:e}"
         );
     }
+}
+
+/// SPEC §1: a true state past this has diverged; below it no covariance may need repair.
+const DIVERGENCE_THRESHOLD: f64 = 1e6;
+
+/// The EKF symmetrises and repairs (`repair_positive_definite`), so "Σ stays symmetric positive
+/// definite" alone cannot fail. Here, on random-input rollouts of every plant (150 seeds each),
+/// no update may have needed a repair until the true state passes the divergence threshold, and
+/// every Σ must be exactly symmetric with a Cholesky factor.
+#[test]
+fn ekf_needs_no_covariance_repair_while_the_state_stays_below_divergence() {
+    let mut checked = 0;
+    for plant in catalogue_plants() {
+        let spec = plant.spec();
+        let name = spec.name.clone();
+        let cost = miac_cost(plant.as_ref());
+        let mut diverged = 0;
+        for seed in 0..150 {
+            let mut planner = RandomPlanner::new(spec.bounds.clone());
+            let mut ekf = Ekf::new(plant.clone(), Belief::from_prior(&spec.prior, spec.dims.nx));
+            let mut largest = 0.0_f64;
+            let mut on_update = |t: usize, x: &DVector<f64>, ekf: &dyn Estimator| {
+                largest = largest.max(x.amax());
+                if largest > DIVERGENCE_THRESHOLD {
+                    return;
+                }
+                let cov = &ekf.belief().cov;
+                assert_eq!(
+                    ekf.covariance_repairs(),
+                    0,
+                    "{name} seed {seed} step {t}: Σ needed repair with |x| ≤ {largest:.2e}"
+                );
+                assert_eq!(
+                    cov,
+                    &cov.transpose(),
+                    "{name} seed {seed} step {t}: Σ not symmetric"
+                );
+                assert!(
+                    cov.clone().cholesky().is_some(),
+                    "{name} seed {seed} step {t}: Σ not positive definite"
+                );
+                checked += 1;
+            };
+            let outcome = rollout_observed(
+                plant.as_ref(),
+                &mut planner,
+                &mut ekf,
+                &cost,
+                seed,
+                spec.episode_length,
+                &mut on_update,
+            );
+            if outcome.max_abs_state > DIVERGENCE_THRESHOLD {
+                diverged += 1;
+            } else {
+                assert!(
+                    outcome.failure.is_none(),
+                    "{name} seed {seed}: {:?} below the divergence threshold",
+                    outcome.failure
+                );
+            }
+        }
+        println!("{name}: {diverged} of 150 seeds diverged");
+    }
+    println!("{checked} updates checked");
+    assert!(checked > 5 * 150 * 25, "only {checked} updates checked");
 }
