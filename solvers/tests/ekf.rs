@@ -1,5 +1,6 @@
-//! The EKF against the exact Kalman filter on a linear-Gaussian plant, and its covariance
-//! staying symmetric positive definite without repair on every rollout that does not diverge.
+//! The EKF against the exact Kalman filter on a linear-Gaussian plant and against the exact
+//! posterior where the simple covariance update loses definiteness, and its covariance staying
+//! symmetric positive definite without repair on every rollout that does not diverge.
 
 mod common;
 
@@ -11,7 +12,7 @@ use nalgebra::{DMatrix, DVector};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
-use solvers::{Belief, Ekf, Estimator, RandomPlanner};
+use solvers::{Belief, BeliefDynamics, BeliefStep, Ekf, Estimator, RandomPlanner};
 
 /// x' = F_x x + F_θ θ + F_a a with 3 states, 2 parameters, 2 inputs, 2 observations.
 fn linear_plant(rng: &mut ChaCha8Rng) -> LinearPlant {
@@ -200,4 +201,108 @@ fn ekf_needs_no_covariance_repair_while_the_state_stays_below_divergence() {
     }
     println!("{checked} updates checked");
     assert!(checked > 5 * 150 * 25, "only {checked} updates checked");
+}
+
+/// Two states observed through the first, `x' = x`, no process noise, one parameter that
+/// nothing depends on: prior variances 1e12 with correlation 0.6 against observation noise 1e-8.
+fn huge_prior_plant() -> LinearPlant {
+    let (big, v) = (1e12, 1e-8);
+    #[rustfmt::skip]
+    let prior_cov = DMatrix::from_row_slice(3, 3, &[
+        big,       0.6 * big, 0.0,
+        0.6 * big, big,       0.0,
+        0.0,       0.0,       1.0,
+    ]);
+    let spec = PlantSpec {
+        name: "huge-prior".into(),
+        dims: Dims {
+            nx: 2,
+            ntheta: 1,
+            na: 1,
+            ny: 1,
+        },
+        prior: Gaussian {
+            mean: DVector::from_vec(vec![1.0, 2.0, 0.5]),
+            cov: prior_cov,
+        },
+        process_noise: DMatrix::zeros(2, 2),
+        parameter_noise: DMatrix::zeros(1, 1),
+        observation_noise: DMatrix::from_element(1, 1, v),
+        bounds: Bounds::symmetric(1.0, 1),
+        episode_length: 1,
+        goal: DVector::zeros(2),
+    };
+    LinearPlant::new(
+        spec,
+        DMatrix::identity(2, 2),
+        DMatrix::zeros(2, 1),
+        DMatrix::zeros(2, 1),
+        DMatrix::from_row_slice(1, 2, &[1.0, 0.0]),
+    )
+}
+
+/// Entry by entry, relative to each exact entry: Σ spans 1e-8 to 1e12 here.
+fn assert_entrywise_close(what: &str, got: &[f64], exact: &[f64]) {
+    for (k, (g, e)) in got.iter().zip(exact).enumerate() {
+        assert!(
+            (g - e).abs() <= 1e-12 * e.abs(),
+            "{what} entry {k}: {g:e}, exact {e:e}"
+        );
+    }
+}
+
+/// With `S = σ₁² + v` rounding to `σ₁²`, the gain on the observed state is exactly 1, and the
+/// simple update `(I − K C) Σp` leaves its posterior variance exactly 0, which no repair can
+/// mend. Joseph's form keeps `K V Kᵀ` and gives the exact posterior: `σ₁² v / S`, `σ₁₂ v / S`
+/// and `σ₂² − σ₁₂² / S`, to rounding, with no repair; so does BiLQR's belief step, which shares it.
+#[test]
+fn joseph_update_is_exact_where_the_simple_form_loses_definiteness() {
+    let plant = huge_prior_plant();
+    let prior = plant.spec().prior.clone();
+    let (s11, s12, s22) = (prior.cov[(0, 0)], prior.cov[(0, 1)], prior.cov[(1, 1)]);
+    let v = plant.spec().observation_noise[(0, 0)];
+    let s = s11 + v;
+    #[rustfmt::skip]
+    let exact_cov = DMatrix::from_row_slice(3, 3, &[
+        s11 * v / s, s12 * v / s,         0.0,
+        s12 * v / s, s22 - s12 * s12 / s, 0.0,
+        0.0,         0.0,                 1.0,
+    ]);
+    let observation = 3.0;
+    let innovation = observation - prior.mean[0];
+    let exact_mean = [
+        prior.mean[0] + s11 / s * innovation,
+        prior.mean[1] + s12 / s * innovation,
+        prior.mean[2],
+    ];
+
+    let plant = Arc::new(plant);
+    let mut ekf = Ekf::new(plant.clone(), Belief::from_prior(&prior, 2));
+    let updated = ekf.update(&DVector::zeros(1), &DVector::from_element(1, observation));
+    assert_eq!(updated, Ok(()));
+    assert_eq!(ekf.covariance_repairs(), 0);
+    let belief = ekf.belief();
+    assert_entrywise_close("Σ", belief.cov.as_slice(), exact_cov.as_slice());
+    assert_entrywise_close("μ", belief.mean.as_slice(), &exact_mean);
+    assert!(belief.cov.clone().cholesky().is_some());
+
+    // The belief step predicts the observation, so its mean stays at the prior's.
+    let dynamics = BeliefDynamics::new(plant.as_ref());
+    let layout = dynamics.layout();
+    let mut b = DVector::zeros(dynamics.belief_len());
+    b.rows_mut(0, 3).copy_from(&prior.mean);
+    layout.pack(&prior.cov, &mut b.as_mut_slice()[3..]);
+    let mut next = DVector::from_element(dynamics.belief_len(), f64::NAN);
+    let mut transition = BeliefStep::new(plant.as_ref());
+    dynamics
+        .step(plant.as_ref(), &mut transition, &b, &[0.0], &mut next)
+        .unwrap();
+    let mut cov = DMatrix::zeros(3, 3);
+    layout.unpack(&next.as_slice()[3..], &mut cov);
+    assert_entrywise_close("belief step Σ", cov.as_slice(), exact_cov.as_slice());
+    assert_entrywise_close(
+        "belief step μ",
+        &next.as_slice()[..3],
+        prior.mean.as_slice(),
+    );
 }
