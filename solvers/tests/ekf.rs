@@ -6,8 +6,13 @@ mod common;
 
 use std::sync::Arc;
 
-use common::{catalogue_plants, miac_cost, random_matrix, rollout_observed, spd};
-use domains::{Bounds, Dims, Gaussian, LinearPlant, Plant, PlantSpec};
+use common::{
+    catalogue_plants, mean_and_standard_error, miac_cost, random_matrix, rollout, rollout_observed,
+    spd,
+};
+use domains::{
+    Bounds, Dims, Domain, Gaussian, LinearPlant, Observability, Plant, PlantSpec, build_plant,
+};
 use nalgebra::{DMatrix, DVector};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -305,4 +310,42 @@ fn joseph_update_is_exact_where_the_simple_form_loses_definiteness() {
         &next.as_slice()[..3],
         prior.mean.as_slice(),
     );
+}
+
+/// The harness's check of this cell asks only for `tr(Σθθ)` below the prior's 2.0. Measured
+/// here over 150 seeds: 0.0225 (standard error 0.0018), largest 0.12, one seed failed (the pole
+/// spins past double precision). The bound 0.03 sits four standard errors above the mean; an
+/// EKF that counts the process noise twice ends at 0.035.
+#[test]
+fn ekf_identifies_cartpole_pole_mass_from_random_inputs() {
+    let plant: Arc<dyn Plant> =
+        Arc::from(build_plant(Domain::Cartpole, Observability::Full).unwrap());
+    let spec = plant.spec();
+    let cost = miac_cost(plant.as_ref());
+    let traces: Vec<f64> = (0..150)
+        .filter_map(|seed| {
+            let mut planner = RandomPlanner::new(spec.bounds.clone());
+            let mut ekf = Ekf::new(plant.clone(), Belief::from_prior(&spec.prior, spec.dims.nx));
+            let outcome = rollout(
+                plant.as_ref(),
+                &mut planner,
+                &mut ekf,
+                &cost,
+                seed,
+                spec.episode_length,
+            );
+            outcome
+                .failure
+                .is_none()
+                .then(|| outcome.belief.theta_trace())
+        })
+        .collect();
+    let (mean, se) = mean_and_standard_error(&traces);
+    println!("{} seeds: tr(Σθθ) {mean:.4} ± {se:.4}", traces.len());
+    assert!(
+        traces.len() >= 148,
+        "{} of 150 seeds completed",
+        traces.len()
+    );
+    assert!(mean < 0.03, "tr(Σθθ) {mean} ± {se}");
 }
