@@ -1,12 +1,13 @@
-//! BiLQR's optimiser: exact on a linear-quadratic problem, monotone on every plant, inside the
-//! bounds, and few iterations a plan on the cart-pole's SysID.
+//! BiLQR's optimiser: exact on a linear-quadratic problem, monotone on every plant with its last
+//! cost the plan's independently rolled-out cost, inside the bounds, and few iterations a plan on
+//! the cart-pole's SysID.
 
 mod common;
 
 use std::f64::consts::PI;
 use std::sync::Arc;
 
-use common::rollout;
+use common::{catalogue_plants, reference_plan_cost, rollout};
 use domains::{
     Bounds, Dims, Domain, Gaussian, LinearPlant, Observability, Plant, PlantSpec, build_plant,
 };
@@ -156,21 +157,14 @@ fn paper_costs(plant: &dyn Plant, measure: UncertaintyMeasure) -> Vec<Cost> {
     vec![sysid, miac]
 }
 
-fn all_plants() -> Vec<Arc<dyn Plant>> {
-    [Domain::Cartpole, Domain::CartpoleUpright, Domain::Aircraft]
-        .into_iter()
-        .flat_map(|d| {
-            [Observability::Full, Observability::Partial]
-                .into_iter()
-                .filter_map(move |o| build_plant(d, o).ok().map(Arc::from))
-        })
-        .collect()
-}
-
+/// Every plan, cold or warm: a non-empty cost history whose last entry is what the returned plan
+/// costs when rolled out independently (`common::reference_plan_cost`), never rising, and an
+/// input inside the bounds.
 #[test]
 fn accepted_iterations_never_raise_the_cost_and_actions_stay_in_bounds() {
     let mut rng = ChaCha8Rng::seed_from_u64(5);
-    for plant in all_plants() {
+    let mut worst = 0.0_f64;
+    for plant in catalogue_plants() {
         for measure in [
             UncertaintyMeasure::Quadratic,
             UncertaintyMeasure::Trace,
@@ -178,11 +172,25 @@ fn accepted_iterations_never_raise_the_cost_and_actions_stay_in_bounds() {
         ] {
             for cost in paper_costs(plant.as_ref(), measure) {
                 let spec = plant.spec().clone();
-                let mut bilqr = Bilqr::new(plant.clone(), cost, BilqrSettings::default());
+                let settings = BilqrSettings::default();
+                let mut bilqr = Bilqr::new(plant.clone(), cost.clone(), settings.clone());
                 let mut belief = Belief::from_prior(&spec.prior, spec.dims.nx);
                 for step in 0..3 {
                     let plan = bilqr.plan(&belief, step, &mut rng).unwrap();
                     let history = bilqr.cost_history();
+                    // An empty history would pass the monotonicity check below unseen.
+                    let Some(last) = history.last() else {
+                        panic!("{} step {step}: empty cost history", spec.name);
+                    };
+                    let actions = bilqr.planned_actions();
+                    assert_eq!(actions.len(), settings.horizon);
+                    let realised = reference_plan_cost(plant.as_ref(), &cost, &belief, actions);
+                    worst = worst.max((last - realised).abs() / realised.abs());
+                    assert!(
+                        (last - realised).abs() <= 1e-12 * realised.abs(),
+                        "{} {measure:?} step {step}: last cost {last} but the plan costs {realised}",
+                        spec.name
+                    );
                     for pair in history.windows(2) {
                         assert!(
                             pair[1] < pair[0],
@@ -204,6 +212,7 @@ fn accepted_iterations_never_raise_the_cost_and_actions_stay_in_bounds() {
             }
         }
     }
+    println!("largest relative difference of the last cost from the rollout: {worst:.1e}");
 }
 
 /// Mean iterations per plan of closed-loop cart-pole SysID rollouts (30 steps, 2 seeds; every
