@@ -1,20 +1,22 @@
-//! BiLQR's optimiser: exact on a linear-quadratic problem, monotone on every plant with its last
-//! cost the plan's independently rolled-out cost, inside the bounds, and few iterations a plan on
-//! the cart-pole's SysID.
+//! BiLQR's optimiser: exact on a linear-quadratic problem, with or without active bounds;
+//! monotone on every plant with its last cost the plan's independently rolled-out cost, inside
+//! the bounds; and few iterations a plan on the cart-pole's SysID.
 
 mod common;
 
 use std::f64::consts::PI;
 use std::sync::Arc;
 
-use common::{catalogue_plants, reference_plan_cost, rollout};
+use common::{
+    CondensedLq, box_qp_reference, catalogue_plants, linear_plant, reference_plan_cost, rollout,
+};
 use domains::{
     Bounds, Dims, Domain, Gaussian, LinearPlant, Observability, Plant, PlantSpec, build_plant,
 };
 use nalgebra::{DMatrix, DVector};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use solvers::{Belief, Bilqr, BilqrSettings, Cost, Ekf, Planner, UncertaintyMeasure};
+use solvers::{Belief, Bilqr, BilqrSettings, Cost, Ekf, Planner, Termination, UncertaintyMeasure};
 
 /// A 3-state, 2-input linear plant whose single parameter is known exactly (zero variance), so
 /// the covariance does not depend on the inputs and BiLQR reduces to LQR on the mean.
@@ -248,4 +250,65 @@ fn fitted_steps_keep_cartpole_sysid_plans_short() {
         let mean = warm_sysid_iterations(observability);
         assert!(mean <= most, "{observability:?}: {mean} iterations a plan");
     }
+}
+
+/// On a linear plant the covariance depends on neither the inputs nor the mean, so BiLQR's
+/// problem is the box-constrained LQ problem of the mean plus a constant: the whole plan must be
+/// the reference QP's minimiser, here with bounds held at every step and some inputs free.
+#[test]
+fn bilqr_plan_matches_reference_qp_with_active_bounds_on_linear_plant() {
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let bound = 2.5;
+    let (plant, model) = linear_plant(&mut rng, bound);
+    let cost = Cost {
+        goal: DVector::from_vec(vec![0.3, -0.2, 0.1]),
+        state_weight: DVector::from_vec(vec![1.3, 0.4, 0.9]),
+        input_weight: DVector::from_vec(vec![0.2, 0.5]),
+        terminal_weight: DVector::from_vec(vec![2.0, 1.5, 0.7]),
+        measure: UncertaintyMeasure::Quadratic,
+        lambda_theta: 1.0,
+        lambda_rest: 0.1,
+    };
+    let settings = BilqrSettings {
+        tolerance: 1e-10,
+        ..BilqrSettings::default()
+    };
+    let horizon = settings.horizon;
+    let x0 = [2.0, -3.0, 1.0];
+    let mut belief = Belief::from_prior(&plant.spec().prior, 3);
+    belief.mean.rows_mut(0, 3).copy_from_slice(&x0);
+    let theta = belief.theta_mean().iter().copied().collect::<Vec<_>>();
+    let qp = CondensedLq::new(&model, &cost, horizon, &x0, &theta);
+    let (reference, active) = box_qp_reference(&qp.hessian, &qp.gradient, bound);
+    let active_steps: Vec<usize> = (0..horizon)
+        .filter(|t| active[t * 2] || active[t * 2 + 1])
+        .collect();
+    assert!(
+        active_steps.iter().any(|t| *t >= 3) && active.iter().any(|a| !a),
+        "the test needs bounds active beyond step 2 and some free inputs: active at {active_steps:?}"
+    );
+
+    let mut bilqr = Bilqr::new(plant.clone(), cost, settings);
+    let b0 = bilqr.belief_vector(&belief);
+    let (termination, iterations) = bilqr.optimise(&b0).unwrap();
+    let plan = bilqr.planned_actions();
+    assert_eq!(plan.len(), horizon);
+    let mut worst = 0.0_f64;
+    for (t, a) in plan.iter().enumerate() {
+        let expected = reference.rows(t * 2, 2);
+        let error = (a - expected).amax();
+        worst = worst.max(error);
+        assert!(
+            error < 1e-6,
+            "step {t}: BiLQR {a} vs reference {expected}: {error:e} (active at {active_steps:?})"
+        );
+    }
+    assert_eq!(
+        termination,
+        Termination::Converged,
+        "after {iterations} iterations"
+    );
+    println!(
+        "BiLQR against the reference QP: {worst:.1e} after {iterations} iterations, active at steps {active_steps:?}"
+    );
 }
