@@ -1,6 +1,7 @@
 //! BiLQR's optimiser: exact on a linear-quadratic problem, with or without active bounds;
-//! monotone on every plant with its last cost the plan's independently rolled-out cost, inside
-//! the bounds; and few iterations a plan on the cart-pole's SysID.
+//! monotone on every plant, its last cost the plan's independently rolled-out cost, inside the
+//! bounds; at a stationary point of the belief cost under every uncertainty measure; and few
+//! iterations a plan on the cart-pole's SysID.
 
 mod common;
 
@@ -11,7 +12,8 @@ use common::{
     CondensedLq, box_qp_reference, catalogue_plants, linear_plant, reference_plan_cost, rollout,
 };
 use domains::{
-    Bounds, Dims, Domain, Gaussian, LinearPlant, Observability, Plant, PlantSpec, build_plant,
+    BilinearPlant, Bounds, Dims, Domain, Gaussian, LinearPlant, Observability, Plant, PlantSpec,
+    build_plant,
 };
 use nalgebra::{DMatrix, DVector};
 use rand::SeedableRng;
@@ -311,4 +313,100 @@ fn bilqr_plan_matches_reference_qp_with_active_bounds_on_linear_plant() {
     println!(
         "BiLQR against the reference QP: {worst:.1e} after {iterations} iterations, active at steps {active_steps:?}"
     );
+}
+
+/// Central differences of the independently rolled-out belief cost in every input of a plan.
+fn plan_cost_gradient(
+    plant: &dyn Plant,
+    cost: &Cost,
+    belief: &Belief,
+    plan: &[DVector<f64>],
+) -> Vec<DVector<f64>> {
+    let mut actions = plan.to_vec();
+    let mut gradient = plan.to_vec();
+    for t in 0..plan.len() {
+        for i in 0..plan[t].len() {
+            let h = 1e-6;
+            actions[t][i] = plan[t][i] + h;
+            let plus = reference_plan_cost(plant, cost, belief, &actions);
+            actions[t][i] = plan[t][i] - h;
+            let minus = reference_plan_cost(plant, cost, belief, &actions);
+            actions[t][i] = plan[t][i];
+            gradient[t][i] = (plus - minus) / (2.0 * h);
+        }
+    }
+    gradient
+}
+
+/// A converged plan is a stationary point of the belief cost, rolled out independently and
+/// differentiated by central differences, under each uncertainty measure: zero slope in every
+/// free input, and a slope holding every clamped input against its bound. On the bilinear plant
+/// the inputs move `Σ'` (they buy information), so the plan BiLQR converges to moves off that
+/// point if the gradient of `H(Σθθ)` in vech coordinates is wrong or `B̃` lacks `∂Σ'/∂a`. The
+/// input weight leaves most inputs free (19 of 20 under logdet, all under the others).
+#[test]
+fn converged_plans_are_stationary_points_of_the_belief_cost_for_every_measure() {
+    let plant: Arc<dyn Plant> = Arc::new(BilinearPlant::synthetic(3, 2, 4, 3));
+    let spec = plant.spec().clone();
+    let belief = Belief::from_prior(&spec.prior, spec.dims.nx);
+    let settings = BilqrSettings {
+        tolerance: 1e-9,
+        max_iterations: 1000,
+        ..BilqrSettings::default()
+    };
+    for measure in [
+        UncertaintyMeasure::Quadratic,
+        UncertaintyMeasure::Trace,
+        UncertaintyMeasure::Logdet,
+    ] {
+        let cost = Cost {
+            goal: spec.goal.clone(),
+            state_weight: DVector::zeros(3),
+            input_weight: DVector::from_element(2, 0.3),
+            terminal_weight: DVector::zeros(3),
+            measure,
+            lambda_theta: 1.0,
+            lambda_rest: 1e-3,
+        };
+        let mut bilqr = Bilqr::new(plant.clone(), cost.clone(), settings.clone());
+        let (termination, iterations) = bilqr.optimise(&bilqr.belief_vector(&belief)).unwrap();
+        let plan = bilqr.planned_actions().to_vec();
+        let zeros = vec![DVector::zeros(2); plan.len()];
+        let initial = plan_cost_gradient(plant.as_ref(), &cost, &belief, &zeros);
+        let scale = initial.iter().map(|g| g.amax()).fold(0.0, f64::max);
+        let tolerance = 1e-5 * scale;
+        let gradient = plan_cost_gradient(plant.as_ref(), &cost, &belief, &plan);
+        let (mut free, mut worst) = (0, 0.0_f64);
+        for (t, (a, g)) in plan.iter().zip(&gradient).enumerate() {
+            for i in 0..a.len() {
+                let (lo, hi) = (spec.bounds.lower[i], spec.bounds.upper[i]);
+                // At a bound the slope may only push outwards: g ≤ 0 at the upper, g ≥ 0 at the
+                // lower one.
+                let violation = if a[i] >= hi {
+                    g[i]
+                } else if a[i] <= lo {
+                    -g[i]
+                } else {
+                    free += 1;
+                    g[i].abs()
+                };
+                worst = worst.max(violation);
+                assert!(
+                    violation <= tolerance,
+                    "{measure:?}: input {i} at step {t} = {} has slope {} (scale {scale:.2e})",
+                    a[i],
+                    g[i]
+                );
+            }
+        }
+        assert_eq!(termination, Termination::Converged, "{measure:?}");
+        let inputs = plan.len() * spec.dims.na;
+        assert!(
+            2 * free > inputs,
+            "{measure:?}: only {free} of {inputs} inputs free"
+        );
+        println!(
+            "{measure:?}: {iterations} iterations, {free} free inputs, slope {worst:.1e} against {scale:.1e} at zero inputs"
+        );
+    }
 }
