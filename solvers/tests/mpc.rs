@@ -1,12 +1,12 @@
-//! MPC against the finite-horizon LQR law and a brute-force QP on a linear plant, and inside its
-//! bounds on every MIAC cell with the EKF, where it must balance the upright cart-pole better
-//! than random inputs.
+//! MPC against the finite-horizon LQR law and, over its whole plan, the reference box-constrained
+//! QP on a linear plant, and inside its bounds on every MIAC cell with the EKF, where it must
+//! balance the upright cart-pole better than random inputs.
 
 mod common;
 
 use std::sync::Arc;
 
-use common::{LinearModel, linear_plant, mean, miac_cost, rollout};
+use common::{CondensedLq, LinearModel, box_qp_reference, linear_plant, mean, miac_cost, rollout};
 use domains::{Domain, LinearPlant, Observability, Plant, build_plant};
 use nalgebra::{DMatrix, DVector};
 use rand::{Rng, SeedableRng};
@@ -52,59 +52,6 @@ fn lqr_first_action(model: &LinearModel, cost: &Cost, horizon: usize, x0: &[f64]
     -gain * DVector::from_column_slice(x0)
 }
 
-/// The condensed QP over all inputs, built from matrix powers, solved by projected gradient.
-fn projected_gradient_first_action(
-    model: &LinearModel,
-    cost: &Cost,
-    horizon: usize,
-    x0: &[f64],
-    bound: f64,
-) -> DVector<f64> {
-    let (nx, na) = (3, 2);
-    let nv = horizon * na;
-    let mut sensitivity = DMatrix::zeros(horizon * nx, nv);
-    let mut free = DVector::zeros(horizon * nx);
-    let mut power = DMatrix::identity(nx, nx);
-    let powers: Vec<DMatrix<f64>> = (0..=horizon)
-        .map(|_| {
-            let current = power.clone();
-            power = &model.fx * &power;
-            current
-        })
-        .collect();
-    for k in 1..=horizon {
-        free.rows_mut((k - 1) * nx, nx)
-            .copy_from(&(&powers[k] * DVector::from_column_slice(x0)));
-        for j in 0..k {
-            sensitivity
-                .view_mut(((k - 1) * nx, j * na), (nx, na))
-                .copy_from(&(&powers[k - 1 - j] * &model.fa));
-        }
-    }
-    let weights = DVector::from_fn(horizon * nx, |row, _| {
-        if row / nx + 1 == horizon {
-            cost.terminal_weight[row % nx]
-        } else {
-            cost.state_weight[row % nx]
-        }
-    });
-    let weighted = DMatrix::from_diagonal(&weights);
-    let hessian = sensitivity.transpose() * &weighted * &sensitivity
-        + DMatrix::from_diagonal(&DVector::from_fn(nv, |v, _| cost.input_weight[v % na]));
-    let gradient = sensitivity.transpose() * &weighted * &free;
-    let lipschitz = hessian.clone().symmetric_eigen().eigenvalues.max();
-    let mut a = DVector::zeros(nv);
-    for _ in 0..2_000_000 {
-        let next = (&a - (&hessian * &a + &gradient) / lipschitz).map(|v| v.clamp(-bound, bound));
-        let moved = (&next - &a).amax();
-        a = next;
-        if moved < 1e-15 {
-            break;
-        }
-    }
-    a.rows(0, na).into_owned()
-}
-
 fn plan(mpc: &mut Mpc, belief: &Belief) -> solvers::Plan {
     mpc.plan(belief, 0, &mut ChaCha8Rng::seed_from_u64(0))
         .unwrap()
@@ -131,28 +78,65 @@ fn mpc_matches_lqr_on_unconstrained_linear_plant() {
     }
 }
 
+/// The whole plan, not only its first input: the predicted states and the inputs they imply
+/// against the reference QP's, on a problem whose bounds hold well into the horizon, with the
+/// SQP's termination. On a linear plant the first QP is the exact problem, so a second solve
+/// finds nothing left to move.
 #[test]
-fn mpc_matches_projected_gradient_qp_with_active_bounds() {
+fn mpc_plan_matches_reference_qp_with_bounds_active_late_in_the_horizon() {
     let mut rng = ChaCha8Rng::seed_from_u64(5);
-    let bound = 0.4;
+    // Held at a bound through step 4, free after it (at 0.4 every input saturates).
+    let bound = 2.5;
     let (plant, model) = linear_plant(&mut rng, bound);
     let cost = diagonal_cost(&mut rng);
     let settings = MpcSettings::default();
+    let horizon = settings.horizon;
     let x0 = [2.0, -3.0, 1.0];
-    let unconstrained = lqr_first_action(&model, &cost, settings.horizon, &x0);
+    let qp = CondensedLq::new(&model, &cost, horizon, &x0, &[0.0, 0.0]);
+    let (reference, active) = box_qp_reference(&qp.hessian, &qp.gradient, bound);
+    let active_steps: Vec<usize> = (0..horizon)
+        .filter(|t| active[t * 2] || active[t * 2 + 1])
+        .collect();
     assert!(
-        unconstrained.amax() > bound,
-        "bounds must be active: {unconstrained}"
+        active_steps.iter().any(|t| *t >= 3) && active.iter().any(|a| !a),
+        "the test needs bounds active beyond step 2 and some free inputs: active at {active_steps:?}"
     );
+
     let mut mpc = Mpc::new(plant.clone(), cost.clone(), settings.clone());
     let planned = plan(&mut mpc, &belief_at(&plant, &x0));
-    let reference = projected_gradient_first_action(&model, &cost, settings.horizon, &x0, bound);
-    let error = (&planned.action - &reference).amax();
-    assert!(
-        error < 1e-5,
-        "MPC {} vs projected gradient {reference}: {error:e}",
-        planned.action
+    let means = planned.report.predicted.unwrap().means;
+    assert_eq!(means.len(), horizon + 1);
+    let states = DVector::from_iterator(
+        horizon * 3,
+        means[1..]
+            .iter()
+            .flat_map(|m| m.rows(0, 3).iter().copied().collect::<Vec<_>>()),
     );
+    let reference_states = qp.states(&reference);
+    let state_error = (&states - &reference_states).amax();
+    assert!(
+        state_error < 1e-6,
+        "predicted states differ from the reference QP's by {state_error:e}"
+    );
+    // F_a has full column rank, so consecutive predicted states give the planned inputs.
+    let pseudo_inverse =
+        (model.fa.transpose() * &model.fa).try_inverse().unwrap() * model.fa.transpose();
+    for t in 0..horizon {
+        let x = means[t].rows(0, 3);
+        let next = means[t + 1].rows(0, 3);
+        let input = &pseudo_inverse * (next - &model.fx * x);
+        let expected = reference.rows(t * 2, 2);
+        let error = (&input - expected).amax();
+        assert!(
+            error < 1e-6 && input.amax() <= bound + 1e-9,
+            "step {t}: MPC {input} vs reference {expected}: {error:e}"
+        );
+    }
+    let first = (&planned.action - reference.rows(0, 2)).amax();
+    assert!(first < 1e-6, "first input differs by {first:e}");
+    assert_eq!(planned.report.termination, Termination::Converged);
+    assert_eq!(planned.report.iterations, 2, "QP solves");
+    println!("MPC against the reference QP: states {state_error:.1e}, first input {first:.1e}");
 }
 
 fn miac_plants() -> Vec<Arc<dyn Plant>> {
