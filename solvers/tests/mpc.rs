@@ -1,12 +1,15 @@
 //! MPC against the finite-horizon LQR law and, over its whole plan, the reference box-constrained
-//! QP on a linear plant, and inside its bounds on every MIAC cell with the EKF, where it must
-//! balance the upright cart-pole better than random inputs.
+//! QP on a linear plant; inside its bounds on every MIAC cell with the EKF, where it must balance
+//! the upright cart-pole about as well as measured, far better than random inputs.
 
 mod common;
 
 use std::sync::Arc;
 
-use common::{CondensedLq, LinearModel, box_qp_reference, linear_plant, mean, miac_cost, rollout};
+use common::{
+    CondensedLq, LinearModel, box_qp_reference, linear_plant, mean_and_standard_error, miac_cost,
+    rollout,
+};
 use domains::{Domain, LinearPlant, Observability, Plant, build_plant};
 use nalgebra::{DMatrix, DVector};
 use rand::{Rng, SeedableRng};
@@ -195,17 +198,29 @@ fn mpc_keeps_every_action_within_bounds_on_every_miac_cell() {
     }
 }
 
+/// Measured on these 150 seeds: MPC + EKF 0.906 (standard error 0.021), Random + EKF 0.089
+/// (0.006). Each bound sits about five standard errors from its value, so a controller that
+/// merely beats random inputs fails.
 #[test]
-fn mpc_with_ekf_balances_upright_cartpole_better_than_random() {
+fn mpc_with_ekf_balances_upright_cartpole_far_better_than_random() {
     let plant: Arc<dyn Plant> =
         Arc::from(build_plant(Domain::CartpoleUpright, Observability::Full).unwrap());
-    let mpc = mean((0..SEEDS).map(|seed| mpc_rollout(&plant, seed).success));
-    let random = mean((0..SEEDS).map(|seed| {
-        let mut planner = RandomPlanner::new(plant.spec().bounds.clone());
-        ekf_rollout(&plant, &mut planner, seed).success
-    }));
+    let mpc: Vec<f64> = (0..SEEDS)
+        .map(|seed| mpc_rollout(&plant, seed).success)
+        .collect();
+    let random: Vec<f64> = (0..SEEDS)
+        .map(|seed| {
+            let mut planner = RandomPlanner::new(plant.spec().bounds.clone());
+            ekf_rollout(&plant, &mut planner, seed).success
+        })
+        .collect();
+    let (mpc, mpc_se) = mean_and_standard_error(&mpc);
+    let (random, random_se) = mean_and_standard_error(&random);
+    println!(
+        "success: MPC + EKF {mpc:.4} ± {mpc_se:.4}, Random + EKF {random:.4} ± {random_se:.4}"
+    );
     assert!(
-        mpc > random,
+        mpc > 0.8 && random < 0.12,
         "success: MPC + EKF {mpc:.3}, Random + EKF {random:.3}"
     );
 }
