@@ -11,7 +11,7 @@ use std::hint::black_box;
 use criterion::{Criterion, criterion_group, criterion_main};
 use domains::{Domain, Observability};
 use harness::Registry;
-use harness::reproduce::{CELLS, Role};
+use harness::paper::{CELLS, Role};
 use miac_benches::{
     CLOSED_LOOP_SEEDS, ClosedLoopEpisode, WarmPlanReplay, belief_sequence, load_cell, miac_cost,
     plant, sizes, sysid_cost,

@@ -1,5 +1,5 @@
 //! The MPC layer: one warm-started certainty-equivalent MPC step per plant (MIAC costs of
-//! SPEC §3), each sample planning from the next belief of an EKF episode.
+//! docs/spec.md §3), each sample planning from the next belief of an EKF episode.
 
 use std::hint::black_box;
 

@@ -7,9 +7,10 @@ use std::time::{Duration, Instant};
 use criterion::{Criterion, criterion_group, criterion_main};
 use harness::solvers::{Belief, Plan};
 use harness::{
-    Experiment, NoObserver, RecordOptions, Recorder, Registry, RolloutObserver, Seed, SolverEntry,
-    StepRecord, rollout,
+    Experiment, NoObserver, NotApplicable, RecordOptions, Recorder, Registry, Rollout,
+    RolloutObserver, Seed, SolverEntry, StepRecord, rollout,
 };
+use nalgebra::DVector;
 
 const EXPERIMENT: &str = include_str!("../../harness/experiments/table1/aircraft-full.toml");
 /// Rollouts of each kind in the paired comparison.
@@ -19,6 +20,18 @@ const PAIRS: usize = 40;
 struct Timed<'a, O>(&'a mut O, Duration);
 
 impl<O: RolloutObserver> RolloutObserver for Timed<'_, O> {
+    fn on_start(&mut self, state: &DVector<f64>, theta: &DVector<f64>, belief: &Belief) {
+        let started = Instant::now();
+        self.0.on_start(state, theta, belief);
+        self.1 += started.elapsed();
+    }
+
+    fn on_end(&mut self, outcome: &Result<Rollout, NotApplicable>) {
+        let started = Instant::now();
+        self.0.on_end(outcome);
+        self.1 += started.elapsed();
+    }
+
     fn on_step(&mut self, record: &StepRecord, belief: &Belief, plan: &Plan) {
         let started = Instant::now();
         self.0.on_step(record, belief, plan);
@@ -35,15 +48,14 @@ fn recorded(
 ) -> [Duration; 3] {
     let started = Instant::now();
     let recording = recorder
-        .open(Seed(0))
+        .open(Seed(0), &|warning| panic!("{warning}"))
         .expect("the temporary folder is writable");
     let mut observer = recording.solver(solver.name());
     let mut timed = Timed(&mut observer, Duration::ZERO);
     let done = rollout(&experiment.cell, solver, Seed(0), &mut timed);
     let logging = timed.1;
-    observer.finish(&done);
     let closing = Instant::now();
-    recording.close();
+    recording.close(&|warning| panic!("{warning}"));
     done.expect("bilqr applies");
     [started.elapsed(), logging, closing.elapsed()]
 }
@@ -71,7 +83,7 @@ fn recording_overhead(c: &mut Criterion) {
         dir: std::env::temp_dir().join(format!("miac-bench-recording-{}", std::process::id())),
         seeds: None,
     };
-    let recorder = Recorder::new(&experiment, &options, |warning| panic!("{warning}"));
+    let recorder = Recorder::new(&experiment, &options);
     let plain = || {
         rollout(&experiment.cell, bilqr, Seed(0), &mut NoObserver).expect("bilqr applies");
     };
@@ -87,9 +99,9 @@ fn recording_overhead(c: &mut Criterion) {
     group.bench_function("open and close only", |b| {
         b.iter(|| {
             recorder
-                .open(Seed(0))
+                .open(Seed(0), &|warning| panic!("{warning}"))
                 .expect("the temporary folder is writable")
-                .close()
+                .close(&|warning| panic!("{warning}"))
         })
     });
     group.finish();

@@ -8,7 +8,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use domains::{Domain, Observability, Plant, build_plant};
-use harness::reproduce::load_experiment;
+use harness::load_experiment;
 use harness::{
     Cell, Experiment, Registry, RolloutObserver, Seed, SeedStreams, SolverEntry, StepRecord,
     rollout,
@@ -24,7 +24,7 @@ pub fn plant(domain: Domain, observability: Observability) -> Arc<dyn Plant> {
     Arc::from(build_plant(domain, observability).expect("a catalogued plant"))
 }
 
-/// SPEC §3 SysID cost of a plant.
+/// docs/spec.md §3 SysID cost of a plant.
 pub fn sysid_cost(plant: &dyn Plant, measure: UncertaintyMeasure) -> Cost {
     let spec = plant.spec();
     let (nx, na) = (spec.dims.nx, spec.dims.na);
@@ -44,7 +44,7 @@ pub fn sysid_cost(plant: &dyn Plant, measure: UncertaintyMeasure) -> Cost {
     }
 }
 
-/// SPEC §3 MIAC cost of a plant (the cart-pole row also serves cartpole-upright).
+/// docs/spec.md §3 MIAC cost of a plant (the cart-pole row also serves cartpole-upright).
 pub fn miac_cost(plant: &dyn Plant, measure: UncertaintyMeasure) -> Cost {
     let spec = plant.spec();
     let diagonal = |v: &[f64]| DVector::from_column_slice(v);

@@ -10,10 +10,12 @@ use std::path::{Path, PathBuf};
 use serde_json::Value;
 use thiserror::Error;
 
-use crate::config::Experiment;
+use crate::experiment::Experiment;
+use crate::experiment::LoadError;
+use crate::fs::{WriteError, write_atomic};
+use crate::output::seeds_json;
+use crate::paper::load_cells;
 use crate::registry::Registry;
-use crate::report::{WriteError, seeds_json, write_atomic};
-use crate::reproduce::{LoadError, load_cells};
 use crate::run::{RunError, RunOptions, run};
 
 pub const FIXTURE_SEEDS: u32 = 8;

@@ -1,37 +1,59 @@
-//! The harness of miac-bench (SPEC §5): experiment files, deterministic random streams, the
-//! solver registry, rollouts, scoring and result files, driven by the `miac` CLI. It reads plants
-//! through `domains::Plant` and solvers through `solvers::{Planner, Estimator}` only.
+//! The harness of miac-bench (docs/spec.md §5): experiment files, deterministic random streams,
+//! the solver registry, rollouts, scoring and result files, driven by the `miac` CLI. It reads
+//! plants through `domains::Plant` and solvers through `solvers::{Planner, Estimator}` only.
+//!
+//! The modules form layers; each uses only those listed before it:
+//!
+//! | module | owns |
+//! |---|---|
+//! | [`fs`], [`serde_float`] | atomic file writes and temporary files; floats in JSON |
+//! | [`streams`] | the random streams of (experiment, seed, purpose) |
+//! | [`registry`] | solver names and how each is built |
+//! | [`experiment`] | the TOML schema, checked: [`Experiment`], [`Cell`], [`Task`] |
+//! | [`rollout`] | one episode of one solver on one seed, and its observers |
+//! | [`score`], [`paired`] | the metrics of a seed, summaries over seeds, paired sign tests |
+//! | [`run`] | every (solver, seed) of an experiment in parallel; the seed store; run observers |
+//! | [`seed_files`] | per-seed result files and their fingerprint, for resuming |
+//! | [`output`] | the result files of a run: JSON, CSV, Markdown |
+//! | [`record`] | Rerun recordings (feature `record`) |
+//! | [`paper`] | the cells of the paper's tables, `miac reproduce`, tables and plots |
+//! | [`fixtures`] | the golden fixtures |
 
 /// The crates a planner written elsewhere implements against, at the versions the harness uses.
 pub use {domains, solvers};
 
-pub mod config;
+pub mod experiment;
 pub mod fixtures;
+pub mod fs;
+pub mod output;
 pub mod paired;
-pub mod persist;
-pub mod plots;
+pub mod paper;
+#[cfg(feature = "record")]
 pub mod record;
 pub mod registry;
-pub mod report;
-pub mod reproduce;
 pub mod rollout;
 pub mod run;
 pub mod score;
+pub mod seed_files;
+pub mod serde_float;
 pub mod streams;
-pub mod tables;
 
-pub use config::{ConfigError, Experiment, Task};
-pub use record::{RecordOptions, Recorder, RecordingReport, SeedList};
+pub use experiment::{
+    Cell, ConfigError, Experiment, LoadError, ParameterJump, Task, load_experiment,
+};
+#[cfg(feature = "record")]
+pub use record::{RecordOptions, Recorder, RecordingReport, Recordings, SeedList};
 pub use registry::{NotApplicable, PlannerSettings, Registry, Solver, SolverContext, SolverEntry};
 pub use rollout::{
-    Cell, Failure, FailureKind, NoObserver, ParameterJump, Rollout, RolloutObserver, StepRecord,
-    rollout,
+    Failure, FailureKind, NoObserver, Rollout, RolloutObserver, StepRecord, rollout,
 };
 pub use run::{
-    ExperimentResults, NoStore, RunError, RunOptions, ScoredSolver, SeedStore, SolverResults, run,
+    ExperimentResults, Interest, NoObservers, NoStore, ObserveRuns, RunError, RunObserver,
+    RunOptions, ScoredSolver, SeedObserver, SeedStore, SolverResults, run, run_observed,
     run_resuming,
 };
 pub use score::{
-    DIVERGENCE_THRESHOLD, FinalMetrics, MeanSe, SeedOutcome, SeedScore, SolverSummary, ThetaStep,
+    DIVERGENCE_THRESHOLD, FinalMetrics, MeanSe, Metric, SeedOutcome, SeedScore, SolverSummary,
+    ThetaStep,
 };
 pub use streams::{Purpose, Seed, SeedStreams, StreamKey};

@@ -1,5 +1,5 @@
 //! `miac`: runs an experiment file, or every cell of the paper's tables (`reproduce`), optionally
-//! with Rerun recordings, and checks or rewrites the golden fixtures (SPEC §5). Every error is one
+//! with Rerun recordings, and checks or rewrites the golden fixtures (docs/spec.md §5). Every error is one
 //! line on stderr, `error: …`, with exit code 2; fixtures that moved exit with 1 after listing the
 //! differences.
 
@@ -10,9 +10,12 @@ use std::process::ExitCode;
 use clap::error::ErrorKind;
 use clap::{Args, Parser, Subcommand};
 use harness::fixtures::{self, FixtureError};
-use harness::record::{self, RecordOptions, RecordingReport, SeedList};
-use harness::reproduce::{self, LoadError, ReproduceError, ReproduceOptions};
-use harness::{Registry, RunError, RunOptions, report};
+use harness::fs::WriteError;
+use harness::paper::{self, ReproduceError, ReproduceOptions};
+use harness::record::{self, RecordOptions, Recordings, SeedList};
+use harness::{
+    LoadError, NoObservers, NoStore, ObserveRuns, Registry, RunError, RunOptions, output,
+};
 use thiserror::Error;
 
 #[derive(Parser)]
@@ -92,9 +95,10 @@ struct RecordArgs {
 }
 
 impl RecordArgs {
-    fn options(self) -> Option<RecordOptions> {
+    fn recordings(self) -> Option<Recordings> {
         let seeds = self.record_seeds;
-        self.record.map(|dir| RecordOptions { dir, seeds })
+        self.record
+            .map(|dir| Recordings::new(RecordOptions { dir, seeds }))
     }
 }
 
@@ -105,7 +109,7 @@ enum CliError {
     #[error(transparent)]
     Run(#[from] RunError),
     #[error(transparent)]
-    Write(#[from] report::WriteError),
+    Write(#[from] WriteError),
     #[error(transparent)]
     Reproduce(#[from] ReproduceError),
     #[error(transparent)]
@@ -171,19 +175,24 @@ fn execute(command: Command) -> Result<(), CliError> {
             threads,
             record,
         } => {
-            let experiment = reproduce::load_experiment(&experiment, &registry, seeds)?;
+            let experiment = harness::load_experiment(&experiment, &registry, seeds)?;
             let options = RunOptions {
                 threads: threads.map(usize::from),
                 progress,
-                record: record.options(),
             };
-            let results = harness::run(&experiment, &registry, &options)?;
+            let recordings = record.recordings();
+            let observers: &dyn ObserveRuns = match &recordings {
+                Some(recordings) => recordings,
+                None => &NoObservers,
+            };
+            let results =
+                harness::run_observed(&experiment, &registry, &options, &NoStore, observers)?;
             let out = out.unwrap_or_else(|| PathBuf::from("results").join(&experiment.name));
-            report::write_outputs(&out, &experiment, &results)?;
-            println!("{}", report::summary_markdown(&experiment, &results));
-            println!("{}", report::timing_markdown(&results));
+            output::write_outputs(&out, &experiment, &results)?;
+            println!("{}", output::summary_markdown(&experiment, &results));
+            println!("{}", output::timing_markdown(&results));
             println!("Results in {}/", out.display());
-            print_recordings(results.recording.iter(), &options.record);
+            print_recordings(recordings.as_ref());
         }
         Command::Reproduce {
             seeds,
@@ -199,10 +208,14 @@ fn execute(command: Command) -> Result<(), CliError> {
                 run: RunOptions {
                     threads: threads.map(usize::from),
                     progress,
-                    record: record.options(),
                 },
             };
-            let done = reproduce::reproduce(&options, &registry)?;
+            let recordings = record.recordings();
+            let observers: &dyn ObserveRuns = match &recordings {
+                Some(recordings) => recordings,
+                None => &NoObservers,
+            };
+            let done = paper::reproduce(&options, &registry, observers)?;
             println!("{}", done.markdown);
             let seconds = done.wall_time.as_secs_f64();
             let counts = done.store_counts();
@@ -217,11 +230,7 @@ fn execute(command: Command) -> Result<(), CliError> {
                 done.rollouts() as f64 / seconds,
                 options.out.display()
             );
-            let recordings = done
-                .cells
-                .iter()
-                .filter_map(|c| c.results.recording.as_ref());
-            print_recordings(recordings, &options.run.record);
+            print_recordings(recordings.as_ref());
         }
         Command::Fixtures {
             write,
@@ -245,15 +254,12 @@ fn execute(command: Command) -> Result<(), CliError> {
     Ok(())
 }
 
-fn print_recordings<'r>(
-    reports: impl Iterator<Item = &'r RecordingReport>,
-    options: &Option<RecordOptions>,
-) {
-    if let Some(options) = options {
-        let files: usize = reports.map(|r| r.files.len()).sum();
+fn print_recordings(recordings: Option<&Recordings>) {
+    if let Some(recordings) = recordings {
         println!(
-            "{files} recordings in {}/; open one with `miac view FILE`",
-            options.dir.display()
+            "{} recordings in {}/; open one with `miac view FILE`",
+            recordings.report().files.len(),
+            recordings.options().dir.display()
         );
     }
 }

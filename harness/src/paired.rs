@@ -1,70 +1,9 @@
-//! BiLQR against a baseline on the seeds both completed (SPEC §5: common random numbers make the
+//! BiLQR against a baseline on the seeds both completed (docs/spec.md §5: common random numbers make the
 //! seeds pairs): how often BiLQR was better per metric, and an exact two-sided sign test on it.
 
 use std::cmp::Ordering;
 
-use crate::score::{FinalMetrics, MeanSe, SeedOutcome, SeedScore, SolverSummary};
-
-/// A metric of the tables and which way is better.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Metric {
-    ThetaTrace,
-    LogDensity,
-    Cost,
-    Success,
-}
-
-impl Metric {
-    pub const SYSID: [Metric; 2] = [Metric::ThetaTrace, Metric::LogDensity];
-    pub const MIAC: [Metric; 4] = [
-        Metric::ThetaTrace,
-        Metric::LogDensity,
-        Metric::Cost,
-        Metric::Success,
-    ];
-
-    pub fn value(self, metrics: &FinalMetrics) -> Option<f64> {
-        match self {
-            Metric::ThetaTrace => Some(metrics.theta_trace),
-            Metric::LogDensity => Some(metrics.log_density),
-            Metric::Cost => metrics.cost,
-            Metric::Success => metrics.success,
-        }
-    }
-
-    pub fn summary(self, summary: &SolverSummary) -> Option<MeanSe> {
-        match self {
-            Metric::ThetaTrace => summary.theta_trace,
-            Metric::LogDensity => summary.log_density,
-            Metric::Cost => summary.cost,
-            Metric::Success => summary.success,
-        }
-    }
-
-    pub fn higher_is_better(self) -> bool {
-        matches!(self, Metric::LogDensity | Metric::Success)
-    }
-
-    /// The column heading in Markdown.
-    pub fn markdown(self) -> &'static str {
-        match self {
-            Metric::ThetaTrace => "tr(Σθθ)",
-            Metric::LogDensity => "log p(θ̂)",
-            Metric::Cost => "cost",
-            Metric::Success => "success",
-        }
-    }
-
-    /// The column heading in LaTeX, in the paper's notation.
-    pub fn latex(self) -> &'static str {
-        match self {
-            Metric::ThetaTrace => r"$\mathrm{tr}(\Sigma_{\theta\theta,T})$",
-            Metric::LogDensity => r"$\log p_{\hat\theta,T}$",
-            Metric::Cost => "cost",
-            Metric::Success => "success",
-        }
-    }
-}
+use crate::score::{Metric, SeedOutcome, SeedScore};
 
 /// One baseline, one metric.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -1,4 +1,4 @@
-//! Solver names (SPEC §4: a solver is a planner plus an estimator). Each name maps to two
+//! Solver names (docs/spec.md §4: a solver is a planner plus an estimator). Each name maps to two
 //! constructors that build a fresh planner and estimator for every rollout; adding a solver is one
 //! `with` line, and crates outside the workspace register their own the same way.
 
@@ -120,14 +120,14 @@ impl Registry {
     }
 }
 
-/// Uniform inputs inside the plant's bounds (SPEC §4 "Random").
+/// Uniform inputs inside the plant's bounds (docs/spec.md §4 "Random").
 pub fn random(context: &SolverContext<'_>) -> Result<Box<dyn Planner>, NotApplicable> {
     Ok(Box::new(RandomPlanner::new(
         context.plant.spec().bounds.clone(),
     )))
 }
 
-/// The joint EKF (SPEC §4 "EKF"), starting at the prior.
+/// The joint EKF (docs/spec.md §4 "EKF"), starting at the prior.
 pub fn ekf(context: &SolverContext<'_>) -> Result<Box<dyn Estimator>, NotApplicable> {
     Ok(Box::new(Ekf::new(
         Arc::clone(context.plant),
@@ -135,7 +135,7 @@ pub fn ekf(context: &SolverContext<'_>) -> Result<Box<dyn Estimator>, NotApplica
     )))
 }
 
-/// Belief-space iLQR on the task's cost (SPEC §4 "BiLQR").
+/// Belief-space iLQR on the task's cost (docs/spec.md §4 "BiLQR").
 pub fn bilqr(context: &SolverContext<'_>) -> Result<Box<dyn Planner>, NotApplicable> {
     Ok(Box::new(Bilqr::new(
         Arc::clone(context.plant),
@@ -144,7 +144,7 @@ pub fn bilqr(context: &SolverContext<'_>) -> Result<Box<dyn Planner>, NotApplica
     )))
 }
 
-/// Certainty-equivalent MPC on the mean (SPEC §4 "MPC").
+/// Certainty-equivalent MPC on the mean (docs/spec.md §4 "MPC").
 pub fn mpc(context: &SolverContext<'_>) -> Result<Box<dyn Planner>, NotApplicable> {
     Ok(Box::new(Mpc::new(
         Arc::clone(context.plant),
@@ -153,7 +153,7 @@ pub fn mpc(context: &SolverContext<'_>) -> Result<Box<dyn Planner>, NotApplicabl
     )))
 }
 
-/// Bayesian regression of θ from observed transitions (SPEC §4 "Regression"); full observation
+/// Bayesian regression of θ from observed transitions (docs/spec.md §4 "Regression"); full observation
 /// only.
 pub fn regression(context: &SolverContext<'_>) -> Result<Box<dyn Estimator>, NotApplicable> {
     Regression::new(Arc::clone(context.plant), context.prior.clone())

@@ -1,66 +1,19 @@
-//! One episode of one solver on one seed (SPEC §1): the truth is drawn from the prior, the planner
+//! One episode of one solver on one seed (docs/spec.md §1): the truth is drawn from the prior, the planner
 //! acts on the belief, the true plant steps with the seed's noise and the estimator folds in each
 //! observation. A failure is typed, names its step and keeps the steps done before it.
 
-use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use domains::{Gaussian, Plant, sample_gaussian};
 use nalgebra::DVector;
 use serde::{Deserialize, Serialize};
-use solvers::{Belief, Cost, Estimator, EstimatorError, Plan, PlanError, Planner, Termination};
+use solvers::{Belief, Estimator, EstimatorError, Plan, PlanError, Planner, Termination};
 use thiserror::Error;
 
-use crate::config::Task;
-use crate::persist::float;
-use crate::registry::{NotApplicable, PlannerSettings, Solver, SolverContext, SolverEntry};
-use crate::streams::{Seed, SeedStreams, StreamKey};
-
-/// Everything a cell (domain · observability · task) fixes for its solvers (SPEC §5).
-pub struct Cell {
-    /// The plant with the experiment's overrides applied.
-    pub plant: Arc<dyn Plant>,
-    pub task: Task,
-    pub cost: Cost,
-    pub settings: PlannerSettings,
-    pub steps: usize,
-    pub parameter_jumps: Vec<ParameterJump>,
-    pub streams: StreamKey,
-}
-
-impl Cell {
-    /// `solver` as every rollout of this cell starts it, from the plant's prior; `Err` if it
-    /// does not apply to the cell.
-    pub fn build_solver(&self, solver: &SolverEntry) -> Result<Solver, NotApplicable> {
-        let spec = self.plant.spec();
-        let prior = Belief::from_prior(&spec.prior, spec.dims.nx);
-        solver.build(&SolverContext {
-            plant: &self.plant,
-            cost: &self.cost,
-            settings: &self.settings,
-            prior: &prior,
-        })
-    }
-}
-
-impl std::fmt::Debug for Cell {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Cell")
-            .field("plant", &self.plant.spec().name)
-            .field("task", &self.task)
-            .field("steps", &self.steps)
-            .field("streams", &self.streams.name())
-            .finish_non_exhaustive()
-    }
-}
-
-/// A change of the true parameters: `θ_step = θ_{step−1} + delta`, so the transition out of time
-/// `step` is the first to use the new value (SPEC §5, time-varying run).
-#[derive(Debug, Clone, PartialEq)]
-pub struct ParameterJump {
-    pub step: usize,
-    pub delta: DVector<f64>,
-}
+use crate::experiment::Cell;
+use crate::registry::{NotApplicable, Solver, SolverEntry};
+use crate::serde_float as float;
+use crate::streams::{Seed, SeedStreams};
 
 /// What happened in step `t`, the transition from time `t` to `t + 1`.
 #[derive(Debug, Clone, PartialEq)]
@@ -136,6 +89,9 @@ pub trait RolloutObserver {
     fn on_start(&mut self, _state: &DVector<f64>, _theta: &DVector<f64>, _belief: &Belief) {}
     /// Called after step `record.t`, with the estimator's updated belief and the plan applied.
     fn on_step(&mut self, _record: &StepRecord, _belief: &Belief, _plan: &Plan) {}
+    /// Called once at the end: with the finished or failed rollout, or why the solver does not
+    /// apply to the cell.
+    fn on_end(&mut self, _outcome: &Result<Rollout, NotApplicable>) {}
 }
 
 /// The observer of runs that record nothing.
@@ -182,10 +138,23 @@ pub fn rollout(
     seed: Seed,
     observer: &mut dyn RolloutObserver,
 ) -> Result<Rollout, NotApplicable> {
+    let outcome = cell
+        .build_solver(solver)
+        .map(|built| run_episode(cell, built, seed, observer));
+    observer.on_end(&outcome);
+    outcome
+}
+
+fn run_episode(
+    cell: &Cell,
+    solver: Solver,
+    seed: Seed,
+    observer: &mut dyn RolloutObserver,
+) -> Rollout {
     let Solver {
         mut planner,
         mut estimator,
-    } = cell.build_solver(solver)?;
+    } = solver;
     let mut streams = SeedStreams::new(&cell.streams, seed);
     let (initial_state, initial_theta) = cell.plant.sample_truth(&mut streams.truth);
     let mut rollout = Rollout {
@@ -209,7 +178,7 @@ pub fn rollout(
     rollout.failure = episode.run(&mut rollout).err();
     rollout.final_belief = estimator.belief().clone();
     rollout.covariance_repairs = estimator.covariance_repairs();
-    Ok(rollout)
+    rollout
 }
 
 struct Episode<'a> {
@@ -306,7 +275,7 @@ fn check_action(plant: &dyn Plant, action: &DVector<f64>) -> Result<(), FailureK
     Ok(())
 }
 
-/// SPEC §1's failure test, applied to any estimator.
+/// docs/spec.md §1's failure test, applied to any estimator.
 fn check_belief(belief: &Belief) -> Result<(), FailureKind> {
     if !belief.is_finite() {
         return Err(FailureKind::NonFiniteBelief);

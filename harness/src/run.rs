@@ -1,7 +1,8 @@
 //! Runs an experiment: every (solver, seed) rollout of its cell, in parallel with rayon, collected
-//! in (solver, seed) order so that the results never depend on the thread count (SPEC §5). A
-//! [`SeedStore`] may supply seeds an earlier run finished and keep each seed as it finishes. The
-//! solvers of a seed run side by side, so a seed's recording is open only while they run.
+//! in (solver, seed) order so that the results never depend on the thread count (docs/spec.md §5).
+//! A [`SeedStore`] may supply seeds an earlier run finished and keep each seed as it finishes; a
+//! [`RunObserver`] (the Rerun recorder is one) may watch chosen seeds. The solvers of a seed run
+//! side by side, so a seed's observation is open only while they run.
 
 use std::time::{Duration, Instant};
 
@@ -9,10 +10,9 @@ use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use thiserror::Error;
 
-use crate::config::Experiment;
-use crate::record::{RecordOptions, Recorder, RecordingReport, SeedRecording};
+use crate::experiment::Experiment;
+use crate::fs::WriteError;
 use crate::registry::{NotApplicable, Registry, SolverEntry};
-use crate::report::WriteError;
 use crate::rollout::{NoObserver, RolloutObserver, rollout};
 use crate::score::{SeedScore, SolverSummary, score_rollout};
 use crate::streams::Seed;
@@ -22,8 +22,6 @@ pub struct RunOptions {
     /// Threads of a local rayon pool; `None` uses rayon's global pool.
     pub threads: Option<usize>,
     pub progress: bool,
-    /// Streams the rollouts of the chosen seeds to Rerun recordings; `None` records nothing.
-    pub record: Option<RecordOptions>,
 }
 
 #[derive(Debug, Error)]
@@ -56,6 +54,53 @@ impl SeedStore for NoStore {
     }
 }
 
+/// What a [`RunObserver`] wants of a seed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Interest {
+    /// The seed is not observed.
+    None,
+    /// An earlier run observed the seed completely: stored scores may be taken as they are.
+    Observed,
+    /// The seed is to be observed: every solver runs it afresh, even one with a stored score.
+    Wanted,
+}
+
+/// Watches chosen seeds of a run, every solver of a seed side by side (argmin's observers, one
+/// seed at a time). Shared by the rayon workers. `warn` receives one-line warnings, printed
+/// without breaking the progress bar.
+pub trait RunObserver: Sync {
+    fn interest(&self, seed: Seed) -> Interest;
+    /// Starts observing `seed`; `None` if the observer can no longer (the seed then runs
+    /// unobserved).
+    fn open(&self, seed: Seed, warn: &Warn<'_>) -> Option<Box<dyn SeedObserver + '_>>;
+}
+
+/// One observed seed; its solvers report to it from their own threads.
+pub trait SeedObserver: Sync {
+    /// The observer of solver `name`'s rollout on this seed.
+    fn solver(&self, name: &str) -> Box<dyn RolloutObserver + '_>;
+    /// Called once every solver of the seed has ended.
+    fn close(self: Box<Self>, warn: &Warn<'_>);
+}
+
+/// Where an observer's warnings go.
+pub type Warn<'a> = dyn Fn(&str) + Sync + 'a;
+
+/// The observers of commands that run several experiments (`miac reproduce`): one per run.
+pub trait ObserveRuns: Sync {
+    /// Calls `run` once, with the observer of `experiment`'s run (`None` observes nothing).
+    fn observing(&self, experiment: &Experiment, run: &mut dyn FnMut(Option<&dyn RunObserver>));
+}
+
+/// Observes no run.
+pub struct NoObservers;
+
+impl ObserveRuns for NoObservers {
+    fn observing(&self, _experiment: &Experiment, run: &mut dyn FnMut(Option<&dyn RunObserver>)) {
+        run(None);
+    }
+}
+
 /// The seeds of a solver that applies to the cell.
 #[derive(Debug, Clone)]
 pub struct ScoredSolver {
@@ -77,8 +122,6 @@ pub struct ExperimentResults {
     /// In the experiment's order of solvers.
     pub solvers: Vec<SolverResults>,
     pub wall_time: Duration,
-    /// `None` when the run recorded nothing.
-    pub recording: Option<RecordingReport>,
 }
 
 impl ExperimentResults {
@@ -95,15 +138,17 @@ pub fn run(
     registry: &Registry,
     options: &RunOptions,
 ) -> Result<ExperimentResults, RunError> {
-    run_resuming(experiment, registry, options, &NoStore)
+    run_resuming(experiment, registry, options, &NoStore, None)
 }
 
-/// [`run`], taking the seeds `store` has and saving each other seed as soon as it is scored.
+/// [`run`], taking the seeds `store` has and saving each other seed as soon as it is scored, and
+/// showing the seeds `observer` wants to it.
 pub fn run_resuming(
     experiment: &Experiment,
     registry: &Registry,
     options: &RunOptions,
     store: &dyn SeedStore,
+    observer: Option<&dyn RunObserver>,
 ) -> Result<ExperimentResults, RunError> {
     let entries = experiment
         .solvers
@@ -119,34 +164,29 @@ pub fn run_resuming(
     } else {
         ProgressBar::hidden()
     };
-    let recorder = options.record.as_ref().map(|record| {
-        let progress = progress.clone();
-        Recorder::new(experiment, record, move |warning| {
-            progress.suspend(|| eprintln!("warning: {warning}"))
-        })
-    });
+    let warn = |warning: &str| progress.suspend(|| eprintln!("warning: {warning}"));
     let started = Instant::now();
     let run_all = || -> Result<Vec<Vec<_>>, WriteError> {
         (0..seeds)
             .into_par_iter()
             .map(|seed| {
                 let seed = Seed(seed);
-                // A seed to record whose recording is missing, or whose stored scores are not all
-                // there, runs every solver, so that its recording is complete.
-                let wanted = recorder.as_ref().filter(|r| r.selects(seed));
-                let unrecorded = wanted.is_some_and(|r| !r.path_of(seed).exists());
+                let interest = observer.map_or(Interest::None, |o| o.interest(seed));
+                // A seed to observe whose stored scores are not all there runs every solver, so
+                // that its observation is complete.
                 let mut stored: Vec<Option<SeedScore>> = entries
                     .iter()
                     .map(|entry| {
-                        (!unrecorded)
+                        (interest != Interest::Wanted)
                             .then(|| store.load(entry.name(), seed))
                             .flatten()
                     })
                     .collect();
-                let recording = wanted
+                let seed_observer = observer
+                    .filter(|_| interest != Interest::None)
                     .filter(|_| stored.iter().any(Option::is_none))
-                    .and_then(|r| r.open(seed));
-                if recording.is_some() {
+                    .and_then(|o| o.open(seed, &warn));
+                if seed_observer.is_some() {
                     stored.fill(None);
                 }
                 let per_solver = entries
@@ -155,14 +195,16 @@ pub fn run_resuming(
                     .map(|(entry, stored)| {
                         let done = match stored {
                             Some(score) => Ok((score, None)),
-                            None => run_seed(experiment, entry, seed, store, recording.as_ref())?,
+                            None => {
+                                run_seed(experiment, entry, seed, store, seed_observer.as_deref())?
+                            }
                         };
                         progress.inc(1);
                         Ok(done)
                     })
                     .collect::<Result<Vec<_>, WriteError>>();
-                if let Some(recording) = recording {
-                    recording.close();
+                if let Some(seed_observer) = seed_observer {
+                    seed_observer.close(&warn);
                 }
                 per_solver
             })
@@ -208,34 +250,47 @@ pub fn run_resuming(
     Ok(ExperimentResults {
         solvers,
         wall_time: started.elapsed(),
-        recording: recorder.map(Recorder::report),
     })
 }
 
-/// Runs and scores one seed of `entry`, streaming it to `recording` if there is one, and saves
-/// the score to `store`.
+/// [`run_resuming`] with the observer that `observers` give `experiment`'s run.
+pub fn run_observed(
+    experiment: &Experiment,
+    registry: &Registry,
+    options: &RunOptions,
+    store: &dyn SeedStore,
+    observers: &dyn ObserveRuns,
+) -> Result<ExperimentResults, RunError> {
+    let mut ran = None;
+    observers.observing(experiment, &mut |observer| {
+        ran = Some(run_resuming(experiment, registry, options, store, observer));
+    });
+    // An implementation that never called back still runs the experiment, unobserved.
+    ran.unwrap_or_else(|| run_resuming(experiment, registry, options, store, None))
+}
+
+/// Runs and scores one seed of `entry`, showing it to `observer` if there is one, and saves the
+/// score to `store`.
 fn run_seed(
     experiment: &Experiment,
     entry: &SolverEntry,
     seed: Seed,
     store: &dyn SeedStore,
-    recording: Option<&SeedRecording<'_>>,
+    observer: Option<&dyn SeedObserver>,
 ) -> Result<Result<(SeedScore, Option<Duration>), NotApplicable>, WriteError> {
-    let mut solver_recorder = recording.map(|r| r.solver(entry.name()));
-    let observer: &mut dyn RolloutObserver = match &mut solver_recorder {
-        Some(solver_recorder) => solver_recorder,
+    let mut solver_observer = observer.map(|o| o.solver(entry.name()));
+    let rollout_observer: &mut dyn RolloutObserver = match &mut solver_observer {
+        Some(o) => o.as_mut(),
         None => &mut NoObserver,
     };
-    let done = rollout(&experiment.cell, entry, seed, observer);
-    if let Some(solver_recorder) = solver_recorder {
-        solver_recorder.finish(&done);
-    }
-    Ok(match done {
-        Ok(r) => {
-            let score = score_rollout(&experiment.cell, &r);
-            store.save(entry.name(), seed, &score)?;
-            Ok((score, Some(r.planning_time)))
-        }
-        Err(not_applicable) => Err(not_applicable),
-    })
+    Ok(
+        match rollout(&experiment.cell, entry, seed, rollout_observer) {
+            Ok(r) => {
+                let score = score_rollout(&experiment.cell, &r);
+                store.save(entry.name(), seed, &score)?;
+                Ok((score, Some(r.planning_time)))
+            }
+            Err(not_applicable) => Err(not_applicable),
+        },
+    )
 }

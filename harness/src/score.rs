@@ -1,19 +1,20 @@
-//! Scores of SPEC §5: per seed at the final step `tr(Σθθ)` and `log p(θ̂)`, for MIAC the realised
+//! Scores of docs/spec.md §5: per seed at the final step `tr(Σθθ)` and `log p(θ̂)`, for MIAC the realised
 //! cost and success on the true states, and per solver the mean ± standard error over the seeds
 //! that did not fail, with the failed and diverged seeds counted beside them. Each seed also keeps
-//! its θ estimate step by step, for the plots of SPEC §5.
+//! its θ estimate step by step, for the plots of docs/spec.md §5.
 
 use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 use solvers::Termination;
 
-use crate::config::Task;
-use crate::persist::float;
-use crate::rollout::{Cell, Failure, FailureKind, Rollout};
+use crate::experiment::Cell;
+use crate::experiment::Task;
+use crate::rollout::{Failure, FailureKind, Rollout};
+use crate::serde_float as float;
 use crate::streams::Seed;
 
-/// SPEC §1: a seed whose true state passes this is reported as diverged, not failed.
+/// docs/spec.md §1: a seed whose true state passes this is reported as diverged, not failed.
 pub const DIVERGENCE_THRESHOLD: f64 = 1e6;
 
 /// The metrics of a seed that ran all its steps.
@@ -147,6 +148,82 @@ fn final_metrics(cell: &Cell, rollout: &Rollout) -> SeedOutcome {
     })
 }
 
+/// The metrics of docs/spec.md §5: the one list that summaries, result files, tables and paired
+/// tests iterate. A new metric is a variant here and a field of [`FinalMetrics`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Metric {
+    ThetaTrace,
+    LogDensity,
+    Cost,
+    Success,
+}
+
+impl Metric {
+    /// In the order of every table and file.
+    pub const ALL: [Metric; 4] = [
+        Metric::ThetaTrace,
+        Metric::LogDensity,
+        Metric::Cost,
+        Metric::Success,
+    ];
+
+    /// The metrics a task scores: SysID the final belief, MIAC also the cost and success.
+    pub const fn of_task(task: Task) -> &'static [Metric] {
+        const SCORED_BY_BOTH: usize = 2;
+        match task {
+            Task::Sysid => Self::ALL.split_at(SCORED_BY_BOTH).0,
+            Task::Miac => &Self::ALL,
+        }
+    }
+
+    /// Its name in result files and fixtures.
+    pub fn key(self) -> &'static str {
+        match self {
+            Metric::ThetaTrace => "theta_trace",
+            Metric::LogDensity => "log_density",
+            Metric::Cost => "cost",
+            Metric::Success => "success",
+        }
+    }
+
+    fn index(self) -> usize {
+        self as usize
+    }
+
+    pub fn value(self, metrics: &FinalMetrics) -> Option<f64> {
+        match self {
+            Metric::ThetaTrace => Some(metrics.theta_trace),
+            Metric::LogDensity => Some(metrics.log_density),
+            Metric::Cost => metrics.cost,
+            Metric::Success => metrics.success,
+        }
+    }
+
+    pub fn higher_is_better(self) -> bool {
+        matches!(self, Metric::LogDensity | Metric::Success)
+    }
+
+    /// The column heading in Markdown.
+    pub fn markdown(self) -> &'static str {
+        match self {
+            Metric::ThetaTrace => "tr(Σθθ)",
+            Metric::LogDensity => "log p(θ̂)",
+            Metric::Cost => "cost",
+            Metric::Success => "success",
+        }
+    }
+
+    /// The column heading in LaTeX, in the paper's notation.
+    pub fn latex(self) -> &'static str {
+        match self {
+            Metric::ThetaTrace => r"$\mathrm{tr}(\Sigma_{\theta\theta,T})$",
+            Metric::LogDensity => r"$\log p_{\hat\theta,T}$",
+            Metric::Cost => "cost",
+            Metric::Success => "success",
+        }
+    }
+}
+
 /// Mean and standard error `sd/√n` (sample sd); `se` is `None` for fewer than two values.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MeanSe {
@@ -182,16 +259,19 @@ pub struct SolverSummary {
     pub diverged: usize,
     /// Seeds where the estimator had to repair its covariance at least once.
     pub repaired: usize,
-    pub theta_trace: Option<MeanSe>,
-    pub log_density: Option<MeanSe>,
-    pub cost: Option<MeanSe>,
-    pub success: Option<MeanSe>,
+    /// Each metric of [`Metric::ALL`], in its order; read with [`SolverSummary::metric`].
+    pub metrics: [Option<MeanSe>; Metric::ALL.len()],
     pub max_abs_state: Option<MeanSe>,
     pub mean_iterations: Option<MeanSe>,
     pub terminations: BTreeMap<Termination, usize>,
 }
 
 impl SolverSummary {
+    /// The mean ± standard error of `metric` over the completed seeds.
+    pub fn metric(&self, metric: Metric) -> Option<MeanSe> {
+        self.metrics[metric.index()]
+    }
+
     pub fn of(scores: &[SeedScore]) -> Self {
         let completed: Vec<(&SeedScore, &FinalMetrics)> = scores
             .iter()
@@ -218,10 +298,8 @@ impl SolverSummary {
                 .collect(),
             diverged: scores.iter().filter(|s| s.diverged).count(),
             repaired: scores.iter().filter(|s| s.covariance_repairs > 0).count(),
-            theta_trace: over(|_, m| Some(m.theta_trace)),
-            log_density: over(|_, m| Some(m.log_density)),
-            cost: over(|_, m| m.cost),
-            success: over(|_, m| m.success),
+            metrics: Metric::ALL
+                .map(|metric| MeanSe::of(completed.iter().filter_map(|(_, m)| metric.value(m)))),
             max_abs_state: over(|s, _| Some(s.max_abs_state)),
             mean_iterations: over(|s, _| s.mean_iterations),
             terminations,

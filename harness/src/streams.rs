@@ -1,4 +1,4 @@
-//! Deterministic random streams for common random numbers (SPEC §5): every draw of a rollout comes
+//! Deterministic random streams for common random numbers (docs/spec.md §5): every draw of a rollout comes
 //! from a ChaCha20 stream fixed by the cell's stream key, the seed index and the draw's purpose,
 //! never by the solver, so every solver of a cell sees the same truth and the same noise.
 

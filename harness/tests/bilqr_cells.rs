@@ -1,4 +1,4 @@
-//! BiLQR over 150 seeds of every plant and task (SPEC §4): every action inside the bounds and
+//! BiLQR over 150 seeds of every plant and task (docs/spec.md §4): every action inside the bounds and
 //! finite, every plan that cannot converge says why, and the rollout goes on. Estimator failures
 //! (the EKF losing a state that spins up, or its belief leaving the truth under partial
 //! observation) are the estimator's, listed, and rare.

@@ -1,4 +1,4 @@
-//! Common random numbers (SPEC §5): every solver of a cell sees the same truth and the same
+//! Common random numbers (docs/spec.md §5): every solver of a cell sees the same truth and the same
 //! process and observation noise on each seed, and adding a solver changes nobody else's numbers.
 
 mod common;

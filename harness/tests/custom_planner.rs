@@ -6,8 +6,9 @@ mod common;
 
 use common::{experiment_toml, plan};
 use harness::domains::Bounds;
+use harness::score::Metric;
 use harness::solvers::{Belief, Plan, PlanError, Planner, Termination};
-use harness::{Experiment, NotApplicable, Registry, RunOptions, registry, report, run};
+use harness::{Experiment, NotApplicable, Registry, RunOptions, output, registry, run};
 use rand::RngCore;
 
 /// Full force one way on even steps and the other way on odd steps.
@@ -57,8 +58,11 @@ fn a_planner_from_outside_the_workspace_is_scored_beside_random_ekf() {
         let summary = &solver.outcome.as_ref().unwrap().summary;
         assert_eq!(summary.seeds, 20);
         // Full force can spin the pole up until the EKF fails; such seeds are kept, not scored.
-        assert_eq!(summary.cost.unwrap().n, 20 - summary.failed.len());
-        assert!(summary.success.is_some());
+        assert_eq!(
+            summary.metric(Metric::Cost).unwrap().n,
+            20 - summary.failed.len()
+        );
+        assert!(summary.metric(Metric::Success).is_some());
     }
     let bang = &results.solvers[1].outcome.as_ref().unwrap().summary;
     let steps: usize = results.solvers[1]
@@ -71,7 +75,7 @@ fn a_planner_from_outside_the_workspace_is_scored_beside_random_ekf() {
         .sum();
     assert_eq!(bang.terminations[&Termination::Converged], steps);
     assert_eq!(bang.mean_iterations.unwrap().mean, 1.0);
-    let summary = report::summary_markdown(&e, &results);
+    let summary = output::summary_markdown(&e, &results);
     let row = summary
         .lines()
         .find(|l| l.starts_with("| bang-bang+ekf |"))
@@ -88,7 +92,7 @@ fn a_solver_that_does_not_apply_shows_a_dash_and_is_not_a_failure() {
         &NotApplicable("needs an oracle this cell lacks".into())
     );
     assert!(results.solvers[1].outcome.is_ok());
-    let summary = report::summary_markdown(&e, &results);
+    let summary = output::summary_markdown(&e, &results);
     assert!(
         summary.contains("| random+oracle | – | – | – | – | – | – |"),
         "{summary}"

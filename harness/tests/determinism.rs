@@ -1,5 +1,5 @@
 //! Result files are byte-identical when the same experiment runs twice, and with 1 or 2 rayon
-//! threads (SPEC §5: seed k fixes everything; wall times live apart in timings.json).
+//! threads (docs/spec.md §5: seed k fixes everything; wall times live apart in timings.json).
 
 mod common;
 

@@ -1,9 +1,10 @@
-//! Random + EKF on every plant over 150 seeds (SPEC §1, §4): no failures, diverged seeds counted,
+//! Random + EKF on every plant over 150 seeds (docs/spec.md §1, §4): no failures, diverged seeds counted,
 //! a covariance that stays symmetric positive definite, and identification on the cart-pole.
 
 mod common;
 
 use common::{PLANTS, experiment};
+use harness::Metric;
 use harness::solvers::{Belief, Plan};
 use harness::{
     DIVERGENCE_THRESHOLD, Experiment, Registry, RolloutObserver, RunOptions, Seed, StepRecord,
@@ -38,7 +39,7 @@ fn random_ekf_runs_150_seeds_on_every_plant_without_failure() {
         let results = run(&e, &registry, &RunOptions::default()).unwrap();
         let scored = results.solvers[0].outcome.as_ref().unwrap();
         let s = &scored.summary;
-        let trace = s.theta_trace.unwrap();
+        let trace = s.metric(Metric::ThetaTrace).unwrap();
         println!(
             "{domain}-{observability}: tr(Σθθ) {:.4e} ± {:.1e}, failed {}, diverged {}",
             trace.mean,
@@ -48,9 +49,9 @@ fn random_ekf_runs_150_seeds_on_every_plant_without_failure() {
         );
         assert_eq!(s.seeds, SEEDS as usize);
         assert_eq!(trace.n, SEEDS as usize - s.failed.len());
-        let success = s.success.unwrap().mean;
+        let success = s.metric(Metric::Success).unwrap().mean;
         assert!((0.0..=1.0).contains(&success), "success {success}");
-        assert!(s.cost.unwrap().mean.is_finite());
+        assert!(s.metric(Metric::Cost).unwrap().mean.is_finite());
         assert_eq!(
             s.diverged,
             scored.seeds.iter().filter(|s| s.diverged).count()
@@ -84,7 +85,7 @@ fn random_ekf_shrinks_cartpole_full_parameter_variance_below_the_prior() {
         .as_ref()
         .unwrap()
         .summary
-        .theta_trace
+        .metric(Metric::ThetaTrace)
         .unwrap();
     println!(
         "cartpole-full tr(Σθθ): {} ± {}",
@@ -149,7 +150,7 @@ fn ekf_covariance_stays_symmetric_positive_definite_at_every_step() {
         println!("{domain}-{observability}: {diverged} diverged seeds checked");
         diverged_everywhere += diverged;
     }
-    // The check must have covered diverged seeds too (SPEC §1: about one aircraft seed in five).
+    // The check must have covered diverged seeds too (docs/spec.md §1: about one aircraft seed in five).
     assert!(diverged_everywhere > 0);
     assert!(failed.is_empty(), "failed seeds:\n{}", failed.join("\n"));
 }

@@ -13,7 +13,10 @@ use std::sync::Mutex;
 
 use common::{experiment_toml, scratch_dir};
 use harness::record::has_footer;
-use harness::{Experiment, RecordOptions, Recorder, Registry, Rollout, RunOptions, Seed, rollout};
+use harness::{
+    Experiment, NoStore, RecordOptions, Recorder, Recordings, Registry, Rollout, RunOptions, Seed,
+    rollout,
+};
 use rerun::archetypes::{Boxes2D, LineStrips2D, Scalars, TextDocument, TextLog};
 use rerun::external::re_log_encoding::DecoderApp;
 use rerun::log::{Chunk, LogMsg};
@@ -178,11 +181,10 @@ fn record_seed_zero(
         seeds: None,
     };
     let warnings = Mutex::new(Vec::new());
-    let recorder = Recorder::new(&experiment, &options, |w| {
-        warnings.lock().unwrap().push(w.to_owned())
-    });
+    let warn = |w: &str| warnings.lock().unwrap().push(w.to_owned());
+    let recorder = Recorder::new(&experiment, &options);
     let path = recorder.path_of(Seed(0));
-    let recording = recorder.open(Seed(0)).expect("seed 0 is recorded");
+    let recording = recorder.open(Seed(0), &warn).expect("seed 0 is recorded");
     let mut rollouts = BTreeMap::new();
     for solver in &experiment.solvers {
         let mut observer = recording.solver(solver);
@@ -192,10 +194,9 @@ fn record_seed_zero(
             Seed(0),
             &mut observer,
         );
-        observer.finish(&done);
         rollouts.insert(solver.clone(), done.map_err(|e| e.to_string()));
     }
-    recording.close();
+    recording.close(&warn);
     let report = recorder.report();
     assert_eq!(report.files, [path.clone()]);
     assert_eq!(report.stopped, None);
@@ -336,7 +337,7 @@ fn recording_reads_back_with_the_rollouts_own_numbers() {
     let expected: Vec<String> = bilqr
         .steps
         .iter()
-        .map(|s| harness::config::file_name_of(&s.termination))
+        .map(|s| harness::experiment::file_name_of(&s.termination))
         .collect();
     assert_eq!(terminations, expected);
     // A predicted horizon starts at the belief it was planned from, at that step's time.
@@ -522,9 +523,8 @@ fn a_full_disk_stops_recording_with_one_warning_and_the_same_results() {
         seeds: None,
     };
     let warnings = Mutex::new(Vec::new());
-    let recorder = Recorder::new(&experiment, &record, |w| {
-        warnings.lock().unwrap().push(w.to_owned())
-    });
+    let warn = |w: &str| warnings.lock().unwrap().push(w.to_owned());
+    let recorder = Recorder::new(&experiment, &record);
     // Every write to /dev/full fails with "no space left on device".
     let partials: Vec<PathBuf> = (0..3)
         .map(|seed| recorder.path_of(Seed(seed)).with_extension("rrd.part"))
@@ -533,8 +533,8 @@ fn a_full_disk_stops_recording_with_one_warning_and_the_same_results() {
         std::os::unix::fs::symlink("/dev/full", partial).unwrap();
     }
     for seed in 0..3 {
-        if let Some(recording) = recorder.open(Seed(seed)) {
-            recording.close();
+        if let Some(recording) = recorder.open(Seed(seed), &warn) {
+            recording.close(&warn);
         }
     }
     let report = recorder.report();
@@ -549,17 +549,15 @@ fn a_full_disk_stops_recording_with_one_warning_and_the_same_results() {
         "{warnings:?}"
     );
 
-    let run = |record| {
-        let options = RunOptions {
-            threads: Some(1),
-            record,
-            ..RunOptions::default()
-        };
-        harness::run(&experiment, &registry, &options).unwrap()
+    let options = RunOptions {
+        threads: Some(1),
+        ..RunOptions::default()
     };
-    let plain = run(None);
-    let recorded = run(Some(record.clone()));
-    assert!(recorded.recording.as_ref().unwrap().stopped.is_some());
+    let plain = harness::run(&experiment, &registry, &options).unwrap();
+    let recordings = Recordings::new(record.clone());
+    let recorded =
+        harness::run_observed(&experiment, &registry, &options, &NoStore, &recordings).unwrap();
+    assert!(recordings.report().stopped.is_some());
     let scores = |r: &harness::ExperimentResults| {
         r.solvers
             .iter()

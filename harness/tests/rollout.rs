@@ -1,9 +1,10 @@
-//! Rollout failures are typed and keep the steps done before them (SPEC §1, §5), and parameter
+//! Rollout failures are typed and keep the steps done before them (docs/spec.md §1, §5), and parameter
 //! jumps change the true θ from their step on.
 
 mod common;
 
 use common::{experiment_toml, plan, rollout_of};
+use harness::Metric;
 use harness::solvers::{Belief, Plan, PlanError, Planner, Termination};
 use harness::{Experiment, FailureKind, Registry, RunOptions, SeedOutcome, registry, run};
 use nalgebra::DVector;
@@ -78,7 +79,7 @@ fn a_planner_error_fails_only_its_seeds_and_the_run_goes_on() {
     let results = run(&e, &registry(), &RunOptions::default()).unwrap();
     let erring = results.solvers[0].outcome.as_ref().unwrap();
     assert_eq!(erring.summary.failed.len(), 4);
-    assert_eq!(erring.summary.theta_trace, None);
+    assert_eq!(erring.summary.metric(Metric::ThetaTrace), None);
     for seed in &erring.seeds {
         assert_eq!(seed.steps_completed, 3);
         let SeedOutcome::Failed(failure) = &seed.outcome else {

@@ -1,6 +1,7 @@
-//! Rerun recordings of rollouts, streamed while they run (issue 5): one `.rrd` file per cell and
-//! seed, with every solver of the seed in its own entity subtree, so solvers are compared on the
-//! same truth and noise (SPEC §5). The README's "Recordings" section lists the entity paths.
+//! Rerun recordings of rollouts, streamed while they run: one `.rrd` file per cell and seed, with
+//! every solver of the seed in its own entity subtree, so solvers are compared on the same truth
+//! and noise (docs/spec.md §5). A [`Recorder`] is a [`RunObserver`]; docs/design.md lists the
+//! entity paths. Behind the `record` feature, as the only part of the harness that needs `rerun`.
 
 mod seed_list;
 mod solver;
@@ -15,7 +16,9 @@ use rerun::{RecordingStream, RecordingStreamBuilder};
 pub use seed_list::{SeedList, SeedListError};
 pub use solver::SolverRecorder;
 
-use crate::config::Experiment;
+use crate::experiment::Experiment;
+use crate::rollout::RolloutObserver;
+use crate::run::{Interest, ObserveRuns, RunObserver, SeedObserver, Warn};
 use crate::streams::Seed;
 use solver::Layout;
 
@@ -25,12 +28,54 @@ pub const VIEWER_VERSION: &str = "0.36.3";
 
 const APPLICATION_ID: &str = "miac-bench";
 
-/// What to record; part of `RunOptions`, so any command can pass it.
+/// What to record.
 #[derive(Debug, Clone)]
 pub struct RecordOptions {
     pub dir: PathBuf,
     /// `None` records every seed of the run.
     pub seeds: Option<SeedList>,
+}
+
+/// The recordings of every run of a command (`miac reproduce`'s cells) in one folder; once
+/// recording stopped in one run, the runs after it record nothing (one warning is enough).
+pub struct Recordings {
+    options: RecordOptions,
+    report: Mutex<RecordingReport>,
+}
+
+impl Recordings {
+    pub fn new(options: RecordOptions) -> Self {
+        Self {
+            options,
+            report: Mutex::new(RecordingReport::default()),
+        }
+    }
+
+    pub fn options(&self) -> &RecordOptions {
+        &self.options
+    }
+
+    /// Every run's recordings, in the order of the runs and then of the seeds.
+    pub fn report(&self) -> RecordingReport {
+        self.report
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .clone()
+    }
+}
+
+impl ObserveRuns for Recordings {
+    fn observing(&self, experiment: &Experiment, run: &mut dyn FnMut(Option<&dyn RunObserver>)) {
+        if self.report().stopped.is_some() {
+            return run(None);
+        }
+        let recorder = Recorder::new(experiment, &self.options);
+        run(Some(&recorder));
+        let done = recorder.report();
+        let mut report = self.report.lock().unwrap_or_else(|e| e.into_inner());
+        report.files.extend(done.files);
+        report.stopped = report.stopped.take().or(done.stopped);
+    }
 }
 
 /// The recordings of a run, and why recording stopped if it did.
@@ -49,23 +94,16 @@ pub struct Recorder<'a> {
     layout: Layout,
     files: Mutex<Vec<(Seed, PathBuf)>>,
     stopped: OnceLock<String>,
-    warn: Box<dyn Fn(&str) + Send + Sync + 'a>,
 }
 
 impl<'a> Recorder<'a> {
-    /// `warn` receives the one warning of a run whose recording stopped.
-    pub fn new(
-        experiment: &'a Experiment,
-        options: &'a RecordOptions,
-        warn: impl Fn(&str) + Send + Sync + 'a,
-    ) -> Self {
+    pub fn new(experiment: &'a Experiment, options: &'a RecordOptions) -> Self {
         Self {
             experiment,
             options,
             layout: Layout::of(experiment),
             files: Mutex::new(Vec::new()),
             stopped: OnceLock::new(),
-            warn: Box::new(warn),
         }
     }
 
@@ -83,7 +121,8 @@ impl<'a> Recorder<'a> {
     }
 
     /// Starts the recording of `seed`; `None` if the seed is not selected or recording stopped.
-    pub fn open(&self, seed: Seed) -> Option<SeedRecording<'_>> {
+    /// `warn` receives the one warning of a run whose recording stopped.
+    pub fn open(&self, seed: Seed, warn: &Warn<'_>) -> Option<SeedRecording<'_>> {
         if !self.selects(seed) {
             return None;
         }
@@ -106,7 +145,10 @@ impl<'a> Recorder<'a> {
             Err(reason) => {
                 // A full disk can fail the header after the file was created.
                 let _ = std::fs::remove_file(&partial);
-                self.stop(format!("cannot write {}: {reason}", partial.display()));
+                self.stop(
+                    format!("cannot write {}: {reason}", partial.display()),
+                    warn,
+                );
                 return None;
             }
         };
@@ -136,13 +178,30 @@ impl<'a> Recorder<'a> {
         }
     }
 
-    fn stop(&self, reason: String) {
+    fn stop(&self, reason: String, warn: &Warn<'_>) {
         let message = format!(
             "recording stopped: {reason}; the run goes on, and its results are not affected"
         );
         if self.stopped.set(reason).is_ok() {
-            (self.warn)(&message);
+            warn(&message);
         }
+    }
+}
+
+impl RunObserver for Recorder<'_> {
+    /// A selected seed whose file an earlier run left complete needs no new recording.
+    fn interest(&self, seed: Seed) -> Interest {
+        if !self.selects(seed) {
+            Interest::None
+        } else if self.path_of(seed).exists() {
+            Interest::Observed
+        } else {
+            Interest::Wanted
+        }
+    }
+
+    fn open(&self, seed: Seed, warn: &Warn<'_>) -> Option<Box<dyn SeedObserver + '_>> {
+        Recorder::open(self, seed, warn).map(|r| Box::new(r) as Box<dyn SeedObserver>)
     }
 }
 
@@ -162,7 +221,7 @@ impl SeedRecording<'_> {
     }
 
     /// Writes the footer, checks it and gives the file its final name.
-    pub fn close(self) {
+    pub fn close(self, warn: &Warn<'_>) {
         let Self {
             recorder,
             stream,
@@ -185,9 +244,19 @@ impl SeedRecording<'_> {
                 .push((seed, path)),
             Err(reason) => {
                 let _ = std::fs::remove_file(&partial);
-                recorder.stop(format!("{} is incomplete ({reason})", path.display()));
+                recorder.stop(format!("{} is incomplete ({reason})", path.display()), warn);
             }
         }
+    }
+}
+
+impl SeedObserver for SeedRecording<'_> {
+    fn solver(&self, name: &str) -> Box<dyn RolloutObserver + '_> {
+        Box::new(SeedRecording::solver(self, name))
+    }
+
+    fn close(self: Box<Self>, warn: &Warn<'_>) {
+        SeedRecording::close(*self, warn);
     }
 }
 

@@ -10,7 +10,7 @@ use rerun::log::PendingRow;
 use rerun::{AsComponents, EntityPath, EntityPathPart, RecordingStream, TimePoint, Timeline};
 use solvers::{Belief, Plan, PlanReport};
 
-use crate::config::{Experiment, file_name_of};
+use crate::experiment::{Experiment, file_name_of};
 use crate::registry::NotApplicable;
 use crate::rollout::{Rollout, RolloutObserver, StepRecord};
 use crate::streams::Seed;
@@ -21,7 +21,7 @@ const BAND: [u8; 3] = [150, 185, 240];
 const INPUT: [u8; 3] = [40, 160, 80];
 const BOUND: [u8; 3] = [150, 150, 150];
 const PLAN: [u8; 3] = [170, 60, 200];
-/// Cart-pole pole length `L` (SPEC §2.1), for the drawing only.
+/// Cart-pole pole length `L` (docs/spec.md §2.1), for the drawing only.
 const POLE_LENGTH: f64 = 1.0;
 const CART_HALF_SIZE: [f32; 2] = [0.2, 0.1];
 
@@ -36,7 +36,7 @@ pub(super) struct Layout {
 struct Labels {
     states: Vec<(String, String)>,
     thetas: Vec<(String, String)>,
-    /// The plant's `δt` in seconds (SPEC §2); `PlantSpec` does not carry it.
+    /// The plant's `δt` in seconds (docs/spec.md §2); `PlantSpec` does not carry it.
     dt: f64,
     cartpole: bool,
 }
@@ -223,22 +223,6 @@ impl<'s> SolverRecorder<'s> {
         }
     }
 
-    /// Logs how the rollout ended, as a static document at `/<solver>/status`.
-    pub fn finish(self, outcome: &Result<Rollout, NotApplicable>) {
-        let status = match outcome {
-            Err(reason) => format!("not applicable: {reason}"),
-            Ok(rollout) => match &rollout.failure {
-                None => format!("completed {} steps", rollout.steps.len()),
-                Some(failure) => format!("failed at {failure}"),
-            },
-        };
-        self.log(
-            &self.paths.status,
-            &TimePoint::default(),
-            &TextDocument::new(status),
-        );
-    }
-
     fn log(&self, path: &EntityPath, at: &TimePoint, data: &impl AsComponents) {
         row(self.stream, path, at, data);
     }
@@ -402,6 +386,22 @@ impl RolloutObserver for SolverRecorder<'_> {
                 trace: belief.theta_trace(),
                 log_p: belief.theta_log_density(theta.as_slice()).ok(),
             },
+        );
+    }
+
+    /// Logs how the rollout ended, as a static document at `/<solver>/status`.
+    fn on_end(&mut self, outcome: &Result<Rollout, NotApplicable>) {
+        let status = match outcome {
+            Err(reason) => format!("not applicable: {reason}"),
+            Ok(rollout) => match &rollout.failure {
+                None => format!("completed {} steps", rollout.steps.len()),
+                Some(failure) => format!("failed at {failure}"),
+            },
+        };
+        self.log(
+            &self.paths.status,
+            &TimePoint::default(),
+            &TextDocument::new(status),
         );
     }
 

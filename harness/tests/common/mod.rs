@@ -1,5 +1,5 @@
-//! Experiment files for the integration tests: the five plants of SPEC §2 with the costs of
-//! SPEC §3, written as TOML so that every test also goes through the loader.
+//! Experiment files for the integration tests: the five plants of docs/spec.md §2 with the costs of
+//! docs/spec.md §3, written as TOML so that every test also goes through the loader.
 #![allow(dead_code)] // each test file uses a different part
 
 use std::path::PathBuf;
@@ -17,7 +17,7 @@ pub const PLANTS: [(&str, &str); 5] = [
     ("aircraft", "partial"),
 ];
 
-/// The `[cost]` table of SPEC §3 for a domain and task.
+/// The `[cost]` table of docs/spec.md §3 for a domain and task.
 pub fn cost_table(domain: &str, task: &str) -> &'static str {
     match (domain.starts_with("cartpole"), task) {
         (true, "sysid") => {

@@ -1,15 +1,17 @@
 //! The paper's Tables I and II from `miac reproduce`'s cells, in Markdown and LaTeX: rows are
-//! solvers, column groups are plants, each entry mean ± standard error (SPEC §5) with the failed,
+//! solvers, column groups are plants, each entry mean ± standard error (docs/spec.md §5) with the failed,
 //! diverged and repaired seeds, then BiLQR's paired comparison with each baseline and the failures.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
-use crate::config::file_name_of;
-use crate::paired::{Metric, PairedComparison};
-use crate::report::{mean_se, significant, table_header, table_row};
-use crate::reproduce::CellResults;
+use super::cells::CellResults;
+use crate::experiment::Task;
+use crate::experiment::file_name_of;
+use crate::output::{mean_se, significant, table_header, table_row};
+use crate::paired::PairedComparison;
 use crate::run::ScoredSolver;
+use crate::score::Metric;
 use crate::score::{DIVERGENCE_THRESHOLD, MeanSe};
 
 /// The planner every other solver of a table is compared with.
@@ -27,13 +29,13 @@ pub struct TableSpec {
 
 pub const TABLE_ONE: TableSpec = TableSpec {
     title: "Table I: informative input design (SysID)",
-    metrics: &Metric::SYSID,
+    metrics: Metric::of_task(Task::Sysid),
     block_per_domain: false,
 };
 
 pub const TABLE_TWO: TableSpec = TableSpec {
     title: "Table II: model identification adaptive control (MIAC)",
-    metrics: &Metric::MIAC,
+    metrics: Metric::of_task(Task::Miac),
     block_per_domain: true,
 };
 
@@ -212,7 +214,7 @@ pub fn markdown(spec: TableSpec, cells: &[&CellResults]) -> String {
             for cell in &block {
                 match scored(cell, &solver) {
                     Some(s) => {
-                        row.extend(spec.metrics.iter().map(|m| mean_se(m.summary(&s.summary))));
+                        row.extend(spec.metrics.iter().map(|m| mean_se(s.summary.metric(*m))));
                         row.push(counts(s));
                     }
                     None => row.extend(std::iter::repeat_n("–".to_owned(), spec.metrics.len() + 1)),
@@ -326,7 +328,7 @@ pub fn latex(spec: TableSpec, cells: &[&CellResults]) -> String {
                         row.extend(
                             spec.metrics
                                 .iter()
-                                .map(|m| latex_mean_se(m.summary(&s.summary))),
+                                .map(|m| latex_mean_se(s.summary.metric(*m))),
                         );
                         row.push(counts(s));
                     }

@@ -1,20 +1,23 @@
-//! Experiment files (TOML): one cell — domain, observability, task and its costs (SPEC §3) — and
-//! the solvers and seeds to run on it (SPEC §5). Everything is checked on load, and every error is
+//! Experiment files (TOML): one cell — domain, observability, task and its costs (docs/spec.md §3) — and
+//! the solvers and seeds to run on it (docs/spec.md §5). Everything is checked on load, and every error is
 //! one line that names the field and what is allowed.
 
+use std::io;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use domains::{Domain, Observability, Plant, UnknownName, build_plant};
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
-use solvers::{BilqrSettings, Cost, MpcSettings, SettingsError, UncertaintyMeasure};
+use solvers::{Belief, BilqrSettings, Cost, MpcSettings, SettingsError, UncertaintyMeasure};
 use thiserror::Error;
 
-use crate::registry::{PlannerSettings, Registry};
-use crate::rollout::{Cell, ParameterJump};
+use crate::registry::{
+    NotApplicable, PlannerSettings, Registry, Solver, SolverContext, SolverEntry,
+};
 use crate::streams::StreamKey;
 
-/// SysID scores the final belief; MIAC also scores the realised cost and success (SPEC §5).
+/// SysID scores the final belief; MIAC also scores the realised cost and success (docs/spec.md §5).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Task {
@@ -43,6 +46,52 @@ fn invalid(field: impl Into<String>, problem: impl Into<String>) -> ConfigError 
         field: field.into(),
         problem: problem.into(),
     }
+}
+
+/// Everything a cell (domain · observability · task) fixes for its solvers (docs/spec.md §5).
+pub struct Cell {
+    /// The plant with the experiment's overrides applied.
+    pub plant: Arc<dyn Plant>,
+    pub task: Task,
+    pub cost: Cost,
+    pub settings: PlannerSettings,
+    pub steps: usize,
+    pub parameter_jumps: Vec<ParameterJump>,
+    pub streams: StreamKey,
+}
+
+impl Cell {
+    /// `solver` as every rollout of this cell starts it, from the plant's prior; `Err` if it
+    /// does not apply to the cell.
+    pub fn build_solver(&self, solver: &SolverEntry) -> Result<Solver, NotApplicable> {
+        let spec = self.plant.spec();
+        let prior = Belief::from_prior(&spec.prior, spec.dims.nx);
+        solver.build(&SolverContext {
+            plant: &self.plant,
+            cost: &self.cost,
+            settings: &self.settings,
+            prior: &prior,
+        })
+    }
+}
+
+impl std::fmt::Debug for Cell {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Cell")
+            .field("plant", &self.plant.spec().name)
+            .field("task", &self.task)
+            .field("steps", &self.steps)
+            .field("streams", &self.streams.name())
+            .finish_non_exhaustive()
+    }
+}
+
+/// A change of the true parameters: `θ_step = θ_{step−1} + delta`, so the transition out of time
+/// `step` is the first to use the new value (docs/spec.md §5, time-varying run).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ParameterJump {
+    pub step: usize,
+    pub delta: DVector<f64>,
 }
 
 /// A checked experiment.
@@ -174,6 +223,35 @@ impl Experiment {
         self.seeds = seeds;
         Ok(())
     }
+}
+
+#[derive(Debug, Error)]
+pub enum LoadError {
+    #[error("cannot read {path}: {source}")]
+    Read { path: PathBuf, source: io::Error },
+    #[error("{path}: {source}")]
+    Config { path: PathBuf, source: ConfigError },
+}
+
+/// Reads and checks an experiment file; `seeds` replaces the file's seed count.
+pub fn load_experiment(
+    path: &Path,
+    registry: &Registry,
+    seeds: Option<u32>,
+) -> Result<Experiment, LoadError> {
+    let text = std::fs::read_to_string(path).map_err(|source| LoadError::Read {
+        path: path.to_owned(),
+        source,
+    })?;
+    let config = |source| LoadError::Config {
+        path: path.to_owned(),
+        source,
+    };
+    let mut experiment = Experiment::from_toml(&text, registry).map_err(config)?;
+    if let Some(seeds) = seeds {
+        experiment.set_seeds(seeds).map_err(config)?;
+    }
+    Ok(experiment)
 }
 
 /// The name a unit enum (domain, observability, task, termination) has in experiment and result

@@ -1,5 +1,5 @@
 //! The figures of `miac reproduce` as SVG (plotters): `log p(θ̂)` over time per solver for each
-//! Table I cell (the paper's figure), and the time-varying run of SPEC §5, one seed's estimate
+//! Table I cell (the paper's figure), and the time-varying run of docs/spec.md §5, one seed's estimate
 //! with its ±2σ band against the true parameter, with the tracking error over the last steps.
 
 use std::fmt::Write as _;
@@ -7,13 +7,13 @@ use std::fmt::Write as _;
 use plotters::prelude::*;
 use thiserror::Error;
 
-use crate::report::{mean_se, table_header, table_row};
-use crate::reproduce::CellResults;
+use super::cells::CellResults;
+use crate::output::{mean_se, table_header, table_row};
 use crate::run::ScoredSolver;
 use crate::score::{MeanSe, SeedOutcome, SeedScore};
 use crate::streams::Seed;
 
-/// The time-varying run's tracking error covers this many final steps (SPEC §5).
+/// The time-varying run's tracking error covers this many final steps (docs/spec.md §5).
 pub const TRACKING_STEPS: usize = 20;
 
 /// The seed the time-varying plot shows.

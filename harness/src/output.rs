@@ -1,27 +1,19 @@
-//! Result files of a run (SPEC §5): per-seed metrics as JSON and CSV and a Markdown summary, all
+//! Result files of a run (docs/spec.md §5): per-seed metrics as JSON and CSV and a Markdown summary, all
 //! byte-identical across runs and thread counts, and the wall times apart in `timings.json`.
 //! Every file is written to a temporary file in its folder and renamed over the old one.
 
 use std::fmt::Write as _;
 use std::fs;
-use std::io::{self, Write as _};
-use std::path::{Path, PathBuf};
+use std::io;
+use std::path::Path;
 
 use domains::{Domain, Observability};
 use serde::Serialize;
-use thiserror::Error;
 
-use crate::config::{Experiment, Task, file_name_of};
+use crate::experiment::{Experiment, Task, file_name_of};
+use crate::fs::{WriteError, write_atomic};
 use crate::run::ExperimentResults;
-use crate::score::{DIVERGENCE_THRESHOLD, MeanSe, SeedOutcome, SeedScore};
-use crate::streams::Seed;
-
-#[derive(Debug, Error)]
-#[error("cannot write {path}: {source}")]
-pub struct WriteError {
-    pub path: PathBuf,
-    pub source: io::Error,
-}
+use crate::score::{DIVERGENCE_THRESHOLD, MeanSe, Metric, SeedOutcome, SeedScore};
 
 /// Writes `seeds.json`, `seeds.csv`, `summary.md` and `timings.json` into `dir`.
 pub fn write_outputs(
@@ -49,98 +41,54 @@ pub fn write_outputs(
     Ok(())
 }
 
-pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> io::Result<()> {
-    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("out");
-    let temporary = path.with_file_name(format!(".{name}.{}{TEMPORARY}", std::process::id()));
-    let written = fs::File::create(&temporary).and_then(|mut file| {
-        file.write_all(bytes)?;
-        file.sync_all()
-    });
-    match written.and_then(|()| fs::rename(&temporary, path)) {
-        Ok(()) => Ok(()),
-        Err(e) => {
-            // Best effort: the error that matters is the write's.
-            let _ = fs::remove_file(&temporary);
-            Err(e)
-        }
-    }
-}
-
-const TEMPORARY: &str = ".tmp";
-
-/// Deletes the temporary files of [`write_atomic`] that a killed run left in `dir` (not below it);
-/// a missing `dir` has none. Only one run may write a folder at a time.
-pub(crate) fn remove_stale_temporaries(dir: &Path) -> Result<(), WriteError> {
-    let Ok(entries) = fs::read_dir(dir) else {
-        return Ok(());
-    };
-    for entry in entries.flatten() {
-        let name = entry.file_name();
-        let name = name.to_string_lossy();
-        if name.starts_with('.') && name.ends_with(TEMPORARY) {
-            let path = entry.path();
-            fs::remove_file(&path).map_err(|source| WriteError { path, source })?;
-        }
-    }
-    Ok(())
-}
-
-/// One seed of one solver, the same row in JSON and CSV. No wall times: see `timings.json`.
-#[derive(Serialize)]
+/// One seed of one solver, the same row in JSON and CSV, with a column per [`Metric`] (empty for
+/// a failed seed or a metric the task does not score). No wall times: see `timings.json`.
 struct SeedRow<'a> {
     solver: &'a str,
-    seed: Seed,
-    status: &'static str,
-    steps_completed: usize,
-    failure_step: Option<usize>,
-    failure: Option<String>,
-    theta_trace: Option<f64>,
-    log_density: Option<f64>,
-    cost: Option<f64>,
-    success: Option<f64>,
-    max_abs_state: f64,
-    diverged: bool,
-    covariance_repairs: usize,
-    mean_iterations: Option<f64>,
-    /// `name:count` pairs separated by spaces, e.g. `converged:28 max-iterations:2`.
-    terminations: String,
+    score: &'a SeedScore,
 }
 
-impl<'a> SeedRow<'a> {
-    fn new(solver: &'a str, score: &SeedScore) -> Self {
+impl Serialize for SeedRow<'_> {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeStruct as _;
+        let score = self.score;
         let (status, failure, metrics) = match &score.outcome {
             SeedOutcome::Completed(m) => ("completed", None, Some(m)),
             SeedOutcome::Failed(f) => ("failed", Some(f), None),
         };
-        Self {
-            solver,
-            seed: score.seed,
-            status,
-            steps_completed: score.steps_completed,
-            failure_step: failure.map(|f| f.step),
-            failure: failure.map(|f| f.kind.to_string()),
-            theta_trace: metrics.map(|m| m.theta_trace),
-            log_density: metrics.map(|m| m.log_density),
-            cost: metrics.and_then(|m| m.cost),
-            success: metrics.and_then(|m| m.success),
-            max_abs_state: score.max_abs_state,
-            diverged: score.diverged,
-            covariance_repairs: score.covariance_repairs,
-            mean_iterations: score.mean_iterations,
-            terminations: score
-                .terminations
-                .iter()
-                .map(|(t, n)| format!("{}:{n}", file_name_of(t)))
-                .collect::<Vec<_>>()
-                .join(" "),
+        let mut row = serializer.serialize_struct("SeedRow", 11 + Metric::ALL.len())?;
+        row.serialize_field("solver", self.solver)?;
+        row.serialize_field("seed", &score.seed)?;
+        row.serialize_field("status", status)?;
+        row.serialize_field("steps_completed", &score.steps_completed)?;
+        row.serialize_field("failure_step", &failure.map(|f| f.step))?;
+        row.serialize_field("failure", &failure.map(|f| f.kind.to_string()))?;
+        for metric in Metric::ALL {
+            row.serialize_field(metric.key(), &metrics.and_then(|m| metric.value(m)))?;
         }
+        row.serialize_field("max_abs_state", &score.max_abs_state)?;
+        row.serialize_field("diverged", &score.diverged)?;
+        row.serialize_field("covariance_repairs", &score.covariance_repairs)?;
+        row.serialize_field("mean_iterations", &score.mean_iterations)?;
+        // `name:count` pairs separated by spaces, e.g. `converged:28 max-iterations:2`.
+        let terminations = score
+            .terminations
+            .iter()
+            .map(|(t, n)| format!("{}:{n}", file_name_of(t)))
+            .collect::<Vec<_>>()
+            .join(" ");
+        row.serialize_field("terminations", &terminations)?;
+        row.end()
     }
 }
 
 fn seed_rows(results: &ExperimentResults) -> impl Iterator<Item = SeedRow<'_>> {
-    results
-        .scored()
-        .flat_map(|(solver, scored)| scored.seeds.iter().map(move |s| SeedRow::new(solver, s)))
+    results.scored().flat_map(|(solver, scored)| {
+        scored
+            .seeds
+            .iter()
+            .map(move |score| SeedRow { solver, score })
+    })
 }
 
 /// What every JSON file says about the cell.
@@ -272,7 +220,6 @@ fn timings_json(experiment: &Experiment, results: &ExperimentResults) -> io::Res
 /// and the planners' termination counts.
 pub fn summary_markdown(experiment: &Experiment, results: &ExperimentResults) -> String {
     let cell = &experiment.cell;
-    let miac = cell.task == Task::Miac;
     let mut out = format!(
         "# {}\n\n{} · {} observation · {} · {} seeds · {} steps · streams \"{}\"\n\n",
         experiment.name,
@@ -283,10 +230,9 @@ pub fn summary_markdown(experiment: &Experiment, results: &ExperimentResults) ->
         cell.steps,
         cell.streams.name(),
     );
-    let mut columns = vec!["solver", "tr(Σθθ)", "log p(θ̂)"];
-    if miac {
-        columns.extend(["cost", "success"]);
-    }
+    let metrics = Metric::of_task(cell.task);
+    let mut columns = vec!["solver"];
+    columns.extend(metrics.iter().map(|m| m.markdown()));
     columns.extend(["failed", "diverged", "repaired"]);
     table_header(&mut out, &columns);
     for solver in &results.solvers {
@@ -294,10 +240,7 @@ pub fn summary_markdown(experiment: &Experiment, results: &ExperimentResults) ->
         match &solver.outcome {
             Ok(scored) => {
                 let s = &scored.summary;
-                cells.extend([mean_se(s.theta_trace), mean_se(s.log_density)]);
-                if miac {
-                    cells.extend([mean_se(s.cost), mean_se(s.success)]);
-                }
+                cells.extend(metrics.iter().map(|m| mean_se(s.metric(*m))));
                 cells.extend([
                     s.failed.len().to_string(),
                     s.diverged.to_string(),

@@ -1,5 +1,5 @@
 //! `miac reproduce`: every cell of the paper's Tables I and II, the cart-pole upright block and the
-//! time-varying run of SPEC §5, each resumed from its per-seed files, then the two tables with
+//! time-varying run of docs/spec.md §5, each resumed from its per-seed files, then the two tables with
 //! the paired comparisons, the plots and the time-varying summary in one results folder.
 
 use std::io;
@@ -8,83 +8,17 @@ use std::time::{Duration, Instant};
 
 use thiserror::Error;
 
-use crate::config::{ConfigError, Experiment};
-use crate::persist::{Fingerprint, ProgramId, SeedFiles, StoreCounts};
+use crate::experiment::LoadError;
+use crate::fs::{WriteError, remove_stale_temporaries, write_atomic};
+use crate::output;
 use crate::registry::Registry;
-use crate::report::{self, WriteError, remove_stale_temporaries, write_atomic};
-use crate::run::{ExperimentResults, RunError, RunOptions, run_resuming};
-use crate::{plots, tables};
+use crate::run::{ObserveRuns, RunError, RunOptions, run_observed};
+use crate::seed_files::{Fingerprint, ProgramId, SeedFiles, StoreCounts};
+mod cells;
+pub mod plots;
+pub mod tables;
 
-/// Where a cell's numbers go.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Role {
-    /// Table I, informative input design (SysID).
-    TableOne,
-    /// Table II, MIAC.
-    TableTwo,
-    /// The time-varying run of SPEC §5.
-    TimeVarying,
-}
-
-/// The experiment files, relative to the experiments folder, in the tables' order.
-pub const CELLS: [(&str, Role); 10] = [
-    ("table1/cartpole-full.toml", Role::TableOne),
-    ("table1/cartpole-partial.toml", Role::TableOne),
-    ("table1/aircraft-full.toml", Role::TableOne),
-    ("table1/aircraft-partial.toml", Role::TableOne),
-    ("table2/cartpole-full.toml", Role::TableTwo),
-    ("table2/cartpole-partial.toml", Role::TableTwo),
-    ("table2/aircraft-full.toml", Role::TableTwo),
-    ("table2/aircraft-partial.toml", Role::TableTwo),
-    ("table2/cartpole-upright-full.toml", Role::TableTwo),
-    ("time-varying.toml", Role::TimeVarying),
-];
-
-#[derive(Debug, Error)]
-pub enum LoadError {
-    #[error("cannot read {path}: {source}")]
-    Read { path: PathBuf, source: io::Error },
-    #[error("{path}: {source}")]
-    Config { path: PathBuf, source: ConfigError },
-}
-
-/// Reads and checks an experiment file; `seeds` replaces the file's seed count.
-pub fn load_experiment(
-    path: &Path,
-    registry: &Registry,
-    seeds: Option<u32>,
-) -> Result<Experiment, LoadError> {
-    let text = std::fs::read_to_string(path).map_err(|source| LoadError::Read {
-        path: path.to_owned(),
-        source,
-    })?;
-    let config = |source| LoadError::Config {
-        path: path.to_owned(),
-        source,
-    };
-    let mut experiment = Experiment::from_toml(&text, registry).map_err(config)?;
-    if let Some(seeds) = seeds {
-        experiment.set_seeds(seeds).map_err(config)?;
-    }
-    Ok(experiment)
-}
-
-/// Every cell of [`CELLS`], loaded from `experiments`.
-pub fn load_cells(
-    experiments: &Path,
-    registry: &Registry,
-    seeds: Option<u32>,
-) -> Result<Vec<(Role, Experiment)>, LoadError> {
-    CELLS
-        .iter()
-        .map(|(file, role)| {
-            Ok((
-                *role,
-                load_experiment(&experiments.join(file), registry, seeds)?,
-            ))
-        })
-        .collect()
-}
+pub use cells::{CELLS, CellResults, Role, load_cells};
 
 #[derive(Debug, Clone)]
 pub struct ReproduceOptions {
@@ -92,7 +26,7 @@ pub struct ReproduceOptions {
     pub out: PathBuf,
     /// Seeds `0..N` for every cell instead of each file's count.
     pub seeds: Option<u32>,
-    /// How every cell runs; the recordings of all cells go into its one folder.
+    /// How every cell runs.
     pub run: RunOptions,
 }
 
@@ -108,20 +42,6 @@ pub enum ReproduceError {
     Write(#[from] WriteError),
     #[error(transparent)]
     Plot(#[from] plots::PlotError),
-}
-
-pub struct CellResults {
-    pub role: Role,
-    pub experiment: Experiment,
-    pub results: ExperimentResults,
-    pub store: StoreCounts,
-}
-
-impl CellResults {
-    /// Rollouts of the solvers that apply to the cell.
-    pub fn rollouts(&self) -> usize {
-        self.results.scored().map(|(_, s)| s.seeds.len()).sum()
-    }
 }
 
 pub struct Reproduction {
@@ -156,36 +76,27 @@ impl Reproduction {
     }
 }
 
-/// Runs every cell and writes `out/<name>/` for each, then the tables and plots into `out/`.
+/// Runs every cell and writes `out/<name>/` for each, then the tables and plots into `out/`;
+/// `observers` watch each cell's run (`miac reproduce --record`).
 pub fn reproduce(
     options: &ReproduceOptions,
     registry: &Registry,
+    observers: &dyn ObserveRuns,
 ) -> Result<Reproduction, ReproduceError> {
     let started = Instant::now();
     let program = ProgramId::of_running_executable().map_err(ReproduceError::Program)?;
-    let mut run_options = options.run.clone();
     remove_stale_temporaries(&options.out)?;
     let mut cells = Vec::with_capacity(CELLS.len());
     for (role, experiment) in load_cells(&options.experiments, registry, options.seeds)? {
         let dir = options.out.join(&experiment.name);
         remove_stale_temporaries(&dir)?;
         let store = SeedFiles::open(&dir, Fingerprint::of(&experiment, program))?;
-        let results =
-            run_resuming(&experiment, registry, &run_options, &store).map_err(|source| {
-                ReproduceError::Run {
-                    name: experiment.name.clone(),
-                    source,
-                }
+        let results = run_observed(&experiment, registry, &options.run, &store, observers)
+            .map_err(|source| ReproduceError::Run {
+                name: experiment.name.clone(),
+                source,
             })?;
-        report::write_outputs(&dir, &experiment, &results)?;
-        // One warning is enough: a folder that failed one cell fails the next.
-        if results
-            .recording
-            .as_ref()
-            .is_some_and(|r| r.stopped.is_some())
-        {
-            run_options.record = None;
-        }
+        output::write_outputs(&dir, &experiment, &results)?;
         let cell = CellResults {
             role,
             experiment,

@@ -1,0 +1,67 @@
+//! The cells of the paper's Tables I and II, the cart-pole upright block and the time-varying run
+//! (docs/spec.md §5): which experiment file each is and where its numbers go, and one cell's
+//! results as the tables and plots read them.
+
+use std::path::Path;
+
+use crate::experiment::{Experiment, LoadError, load_experiment};
+use crate::registry::Registry;
+use crate::run::ExperimentResults;
+use crate::seed_files::StoreCounts;
+
+/// Where a cell's numbers go.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Role {
+    /// Table I, informative input design (SysID).
+    TableOne,
+    /// Table II, MIAC.
+    TableTwo,
+    /// The time-varying run of docs/spec.md §5.
+    TimeVarying,
+}
+
+/// The experiment files, relative to the experiments folder, in the tables' order.
+pub const CELLS: [(&str, Role); 10] = [
+    ("table1/cartpole-full.toml", Role::TableOne),
+    ("table1/cartpole-partial.toml", Role::TableOne),
+    ("table1/aircraft-full.toml", Role::TableOne),
+    ("table1/aircraft-partial.toml", Role::TableOne),
+    ("table2/cartpole-full.toml", Role::TableTwo),
+    ("table2/cartpole-partial.toml", Role::TableTwo),
+    ("table2/aircraft-full.toml", Role::TableTwo),
+    ("table2/aircraft-partial.toml", Role::TableTwo),
+    ("table2/cartpole-upright-full.toml", Role::TableTwo),
+    ("time-varying.toml", Role::TimeVarying),
+];
+
+/// Every cell of [`CELLS`], loaded from `experiments`.
+pub fn load_cells(
+    experiments: &Path,
+    registry: &Registry,
+    seeds: Option<u32>,
+) -> Result<Vec<(Role, Experiment)>, LoadError> {
+    CELLS
+        .iter()
+        .map(|(file, role)| {
+            Ok((
+                *role,
+                load_experiment(&experiments.join(file), registry, seeds)?,
+            ))
+        })
+        .collect()
+}
+
+/// One cell of a reproduction: its experiment, its results and what its per-seed files held.
+pub struct CellResults {
+    pub role: Role,
+    pub experiment: Experiment,
+    pub results: ExperimentResults,
+    pub store: StoreCounts,
+}
+
+impl CellResults {
+    /// Rollouts of the solvers that apply to the cell.
+    pub fn rollouts(&self) -> usize {
+        self.results.scored().map(|(_, s)| s.seeds.len()).sum()
+    }
+}
