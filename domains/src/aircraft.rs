@@ -1,4 +1,4 @@
-//! Longitudinal aircraft (SPEC §2.2, after Ott et al.): `x' = x + δt (A x + B a)` with the first
+//! Longitudinal aircraft (docs/spec.md §2.2, after Ott et al.): `x' = x + δt (A x + B a)` with the first
 //! columns of `A` and `B` unknown, `θ = [θ_A, θ_B]`. Bilinear in `(x, θ)` and `(a, θ)`, so the
 //! Hessians are constant and the information an input buys flows through `θ_B a₀`.
 

@@ -1,4 +1,4 @@
-//! Cart-pole with unknown pole mass `θ = m_p` (SPEC §2.1, the paper's cart-pole equations),
+//! Cart-pole with unknown pole mass `θ = m_p` (docs/spec.md §2.1, the paper's cart-pole equations),
 //! integrated with explicit Euler. The accelerations are written once, generic over dual
 //! numbers, so the Jacobians and Hessians are exact by construction.
 
@@ -15,7 +15,7 @@ const DT: f64 = 0.1;
 const CART_MASS: f64 = 1.0;
 const GRAVITY: f64 = 9.81;
 const POLE_LENGTH: f64 = 1.0;
-/// The reference took `|m_p|` of a draw; we redraw below this instead (SPEC §2.1).
+/// The reference took `|m_p|` of a draw; we redraw below this instead (docs/spec.md §2.1).
 const MIN_TRUE_POLE_MASS: f64 = 0.1;
 const SUCCESS_BAND: f64 = 12.0 * PI / 180.0;
 const ANGLE: usize = 1;
@@ -27,7 +27,7 @@ const U_IN_Z: [usize; 4] = [1, 3, 4, 5];
 pub enum CartPoleVariant {
     /// The paper's preset: goal `ψ = π/2`, large process noise.
     Paper { full_observation: bool },
-    /// Balancing near upright, full observation (SPEC §2.1 `cartpole-upright`).
+    /// Balancing near upright, full observation (docs/spec.md §2.1 `cartpole-upright`).
     Upright,
 }
 

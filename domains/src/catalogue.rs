@@ -1,4 +1,4 @@
-//! The named plants an experiment file can ask for (SPEC §2): a domain and an observability.
+//! The named plants an experiment file can ask for (docs/spec.md §2): a domain and an observability.
 
 use serde::{Deserialize, Serialize};
 use thiserror::Error;

@@ -1,4 +1,4 @@
-//! Plants of miac-bench (SPEC §2): deterministic dynamics `f(x, a, θ)` and observations `g(x)`
+//! Plants of miac-bench (docs/spec.md §2): deterministic dynamics `f(x, a, θ)` and observations `g(x)`
 //! with their exact first and second derivatives, priors over the joint state `s = [x, θ]`, noise
 //! covariances, input bounds, goals and success tests. Nothing here knows a solver.
 

@@ -1,4 +1,4 @@
-//! The `Plant` trait: what a solver may ask of a plant (SPEC §1, §2). Sizes are dynamic so that
+//! The `Plant` trait: what a solver may ask of a plant (docs/spec.md §1, §2). Sizes are dynamic so that
 //! one harness drives every plant; callers pass preallocated outputs so that planners can call
 //! these in their inner loops without allocating.
 
@@ -68,7 +68,7 @@ impl Bounds {
 pub struct PlantSpec {
     pub name: String,
     pub dims: Dims,
-    /// Prior over the joint state `[x, θ]`; the truth is drawn from it (SPEC §1).
+    /// Prior over the joint state `[x, θ]`; the truth is drawn from it (docs/spec.md §1).
     pub prior: Gaussian,
     /// `W_x`, process noise on the state.
     pub process_noise: DMatrix<f64>,
@@ -78,7 +78,7 @@ pub struct PlantSpec {
     pub observation_noise: DMatrix<f64>,
     pub bounds: Bounds,
     pub episode_length: usize,
-    /// Goal state for MIAC costs; it never contains the parameters (SPEC §6.2).
+    /// Goal state for MIAC costs; it never contains the parameters (docs/spec.md §6.2).
     pub goal: DVector<f64>,
 }
 
@@ -94,7 +94,7 @@ impl PlantSpec {
     }
 }
 
-/// A plant: `x' = f(x, a, θ) + w`, `o = g(x) + v` (SPEC §1).
+/// A plant: `x' = f(x, a, θ) + w`, `o = g(x) + v` (docs/spec.md §1).
 ///
 /// Derivative outputs are written into caller-owned matrices of the documented sizes.
 pub trait Plant: Send + Sync {
@@ -129,10 +129,10 @@ pub trait Plant: Send + Sync {
     /// Hessian of each component `g_i` with respect to `x`: `ny` matrices of size nx×nx.
     fn observation_hessians(&self, x: &[f64], out: &mut [DMatrix<f64>]);
 
-    /// Whether the true state `x` meets the MIAC objective at this step (SPEC §2).
+    /// Whether the true state `x` meets the MIAC objective at this step (docs/spec.md §2).
     fn success(&self, x: &[f64]) -> bool;
 
-    /// Draws the true initial state and parameters from the prior (SPEC §1).
+    /// Draws the true initial state and parameters from the prior (docs/spec.md §1).
     fn sample_truth(&self, rng: &mut dyn rand::RngCore) -> (DVector<f64>, DVector<f64>) {
         let s = sample_gaussian(&self.spec().prior, rng);
         split_joint(&s, self.spec().dims.nx)
