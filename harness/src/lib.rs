@@ -10,9 +10,9 @@
 //! | [`streams`] | the random streams of (experiment, seed, purpose) |
 //! | [`registry`] | solver names and how each is built |
 //! | [`experiment`] | the TOML schema, checked: [`Experiment`], [`Cell`], [`Task`] |
-//! | [`rollout`] | one episode of one solver on one seed, and its observers |
+//! | [`rollout`](mod@rollout) | one episode of one solver on one seed, and its observers |
 //! | [`score`], [`paired`] | the metrics of a seed, summaries over seeds, paired sign tests |
-//! | [`run`] | every (solver, seed) of an experiment in parallel; the seed store; run observers |
+//! | [`run`](mod@run) | every (solver, seed) of an experiment in parallel; the seed store; run observers |
 //! | [`seed_files`] | per-seed result files and their fingerprint, for resuming |
 //! | [`output`] | the result files of a run: JSON, CSV, Markdown |
 //! | [`record`] | Rerun recordings (feature `record`) |

@@ -3,6 +3,10 @@
 //! line on stderr, `error: …`, with exit code 2; fixtures that moved exit with 1 after listing the
 //! differences.
 
+// The doc comments of the CLI's arguments are clap's help texts, not HTML: `<name>` is a
+// placeholder there.
+#![allow(rustdoc::invalid_html_tags)]
+
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
