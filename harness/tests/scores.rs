@@ -1,0 +1,154 @@
+//! The scores of docs/spec.md §5 recomputed from a rollout's states and actions by formulas of
+//! their own, with the weights, goal and success tests written out here rather than read from the
+//! harness: `log p(θ̂)` by an LU decomposition (the harness uses Cholesky), the MIAC cost over the
+//! true state each action was applied in, and success over the state each step ends in.
+
+use std::f64::consts::PI;
+
+use harness::score::score_rollout;
+use harness::{Experiment, NoObserver, Registry, Rollout, Seed, SeedOutcome, rollout};
+use nalgebra::{DMatrix, DVector};
+
+/// Relative agreement asked of every recomputed score.
+const AGREEMENT: f64 = 1e-12;
+
+struct MiacCell {
+    file: &'static str,
+    q: &'static [f64],
+    r: &'static [f64],
+    goal: &'static [f64],
+    success: fn(&[f64]) -> bool,
+}
+
+const UPRIGHT: MiacCell = MiacCell {
+    file: "table2/cartpole-upright-full.toml",
+    q: &[1e-10, 0.1, 1e-10, 0.1],
+    r: &[0.05],
+    goal: &[0.0, PI, 0.0, 0.0],
+    success: |x| {
+        let error = (x[1] - PI).rem_euclid(2.0 * PI);
+        let wrapped = if error > PI { error - 2.0 * PI } else { error };
+        wrapped.abs() <= 12f64.to_radians()
+    },
+};
+
+const AIRCRAFT: MiacCell = MiacCell {
+    file: "table2/aircraft-full.toml",
+    q: &[10.0, 50.0, 100.0, 10.0],
+    r: &[1.0, 10.0],
+    goal: &[100.0, 0.0, 0.0, 0.0],
+    success: |x| x[2] >= 0.0 && x[2] <= 30f64.to_radians() && x[1] >= 0.0,
+};
+
+fn rollouts(cell: &MiacCell, steps: usize) -> (Experiment, Vec<Rollout>) {
+    let registry = Registry::builtin();
+    let path = format!("{}/experiments/{}", env!("CARGO_MANIFEST_DIR"), cell.file);
+    let text = std::fs::read_to_string(path)
+        .unwrap()
+        .replacen("[cost]", &format!("steps = {steps}\n\n[cost]"), 1);
+    let experiment = Experiment::from_toml(&text, &registry).unwrap();
+    let done = experiment
+        .solvers
+        .iter()
+        .flat_map(|name| {
+            let entry = registry.get(name).unwrap();
+            (0..3).filter_map(|seed| {
+                rollout(&experiment.cell, entry, Seed(seed), &mut NoObserver).ok()
+            })
+        })
+        .collect();
+    (experiment, done)
+}
+
+fn quadratic(weights: &[f64], x: &[f64], centre: &[f64]) -> f64 {
+    weights
+        .iter()
+        .zip(x.iter().zip(centre))
+        .map(|(w, (x, c))| w * (x - c) * (x - c))
+        .sum()
+}
+
+/// `log N(θ; μ, Σ) = −½ (θ − μ)ᵀ Σ⁻¹ (θ − μ) − ½ log det(2π Σ)`.
+fn log_density(theta: &DVector<f64>, mean: &DVector<f64>, cov: &DMatrix<f64>) -> f64 {
+    let error = theta - mean;
+    let lu = cov.clone().lu();
+    let solved = lu.solve(&error).unwrap();
+    let det_2pi_cov = (2.0 * PI).powi(theta.len() as i32) * lu.determinant();
+    -0.5 * error.dot(&solved) - 0.5 * det_2pi_cov.ln()
+}
+
+fn assert_agrees(what: &str, got: f64, expected: f64) {
+    let scale = got.abs().max(expected.abs()).max(f64::MIN_POSITIVE);
+    assert!(
+        (got - expected).abs() <= AGREEMENT * scale,
+        "{what}: harness {got:e}, recomputed {expected:e}"
+    );
+}
+
+/// Checks every completed rollout of the cell's solvers on seeds 0..3; returns how many steps
+/// of each succeeded.
+fn check(cell: &MiacCell) -> Vec<usize> {
+    let (experiment, done) = rollouts(cell, 12);
+    let nx = cell.goal.len();
+    let mut checked = 0;
+    let mut successes_seen = Vec::new();
+    for r in &done {
+        let at = format!("{} seed {}", cell.file, r.seed);
+        let score = score_rollout(&experiment.cell, r);
+        let SeedOutcome::Completed(metrics) = &score.outcome else {
+            continue;
+        };
+        assert_eq!(r.steps.len(), 12, "{at}");
+        let n = nx + r.initial_theta.len();
+        let belief = &r.final_belief;
+        let theta = &r.steps.last().unwrap().theta;
+        let expected = log_density(
+            theta,
+            &belief.mean.rows(nx, n - nx).into_owned(),
+            &belief.cov.view((nx, nx), (n - nx, n - nx)).into_owned(),
+        );
+        assert_agrees(&format!("{at} log p"), metrics.log_density, expected);
+        let trace: f64 = (nx..n).map(|i| belief.cov[(i, i)]).sum();
+        assert_agrees(&format!("{at} tr(Σθθ)"), metrics.theta_trace, trace);
+
+        // The state each action was applied in: x_0, then the state after each earlier step.
+        let applied_in =
+            std::iter::once(&r.initial_state).chain(r.steps.iter().map(|step| &step.state));
+        let stage_costs: Vec<f64> = r
+            .steps
+            .iter()
+            .zip(applied_in)
+            .map(|(step, x)| {
+                let zero = vec![0.0; cell.r.len()];
+                quadratic(cell.q, x.as_slice(), cell.goal)
+                    + quadratic(cell.r, step.action.as_slice(), &zero)
+            })
+            .collect();
+        let cost = stage_costs.iter().sum::<f64>() / stage_costs.len() as f64;
+        assert_agrees(&format!("{at} cost"), metrics.cost.unwrap(), cost);
+
+        let successes = r
+            .steps
+            .iter()
+            .filter(|step| (cell.success)(step.state.as_slice()))
+            .count();
+        let success = successes as f64 / r.steps.len() as f64;
+        assert_eq!(metrics.success, Some(success), "{at} success");
+        successes_seen.push(successes);
+        checked += 1;
+    }
+    assert!(checked >= 9, "only {checked} completed rollouts of {}", cell.file);
+    successes_seen
+}
+
+#[test]
+fn upright_cartpole_scores_match_an_independent_recomputation() {
+    let successes = check(&UPRIGHT);
+    // The success test must have been exercised both ways.
+    assert!(successes.iter().any(|&s| s > 0) && successes.iter().any(|&s| s < 12));
+}
+
+#[test]
+fn aircraft_scores_match_an_independent_recomputation() {
+    check(&AIRCRAFT);
+}
