@@ -1,5 +1,6 @@
 //! BiLQR buys information: on aircraft full observation (SysID, 150 seeds, common random numbers)
-//! its final tr(Σθθ) is below Random + EKF's, with a paired sign test at p < 0.01.
+//! its final tr(Σθθ) is below Random + EKF's on every seed as measured (150 of 150; means 8.62
+//! against 14.74), asserted with margins: lower on at least 145 seeds, a mean below 0.7 of Random's.
 
 mod common;
 
@@ -51,10 +52,6 @@ fn bilqr_identifies_aircraft_better_than_random_inputs() {
         "only {} seeds completed in both",
         pairs.len()
     );
-    assert!(mean(|p| p.0) < mean(|p| p.1));
-    assert!(
-        wins * 2 > pairs.len() && p < 0.01,
-        "{wins} of {}: p = {p}",
-        pairs.len()
-    );
+    assert!(mean(|p| p.0) < 0.7 * mean(|p| p.1));
+    assert!(wins >= 145 && p < 1e-30, "{wins} of {}: p = {p}", pairs.len());
 }

@@ -1,5 +1,6 @@
-//! Random + EKF on every plant over 150 seeds (docs/spec.md §1, §4): no failures, diverged seeds counted,
-//! a covariance that stays symmetric positive definite, and identification on the cart-pole.
+//! Random + EKF on every plant over 150 seeds (docs/spec.md §1, §4): no failures, diverged seeds
+//! counted, a covariance that stays symmetric positive definite and needs no repair below the
+//! divergence threshold, and identification on the cart-pole.
 
 mod common;
 
@@ -93,6 +94,9 @@ fn random_ekf_shrinks_cartpole_full_parameter_variance_below_the_prior() {
         trace.se.unwrap()
     );
     assert!(trace.mean < prior_trace, "{trace:?}");
+    // Measured 0.0262 ± 0.0024 over 149 completed seeds: within three standard errors either way,
+    // so a filter that is too confident fails as well as one that learns too little.
+    assert!((0.019..0.034).contains(&trace.mean), "{trace:?}");
 }
 
 /// Checks every belief of a rollout: finite, exactly symmetric, with a Cholesky factor.
@@ -138,6 +142,13 @@ fn ekf_covariance_stays_symmetric_positive_definite_at_every_step() {
         for seed in 0..SEEDS {
             let mut checker = CovarianceChecker::default();
             let r = rollout(&e.cell, solver, Seed(seed), &mut checker).unwrap();
+            // Repairs are for rounding on seeds whose states grow by many orders of magnitude.
+            if r.max_abs_state <= DIVERGENCE_THRESHOLD {
+                assert_eq!(
+                    r.covariance_repairs, 0,
+                    "{domain}-{observability} seed {seed}: repaired below divergence"
+                );
+            }
             match r.failure {
                 Some(f) if r.max_abs_state <= BEYOND_DOUBLE_PRECISION => {
                     failed.push(format!("{domain}-{observability} seed {seed}: {f}"))
