@@ -21,6 +21,7 @@ const KNOWN_A: [[f64; NX]; 3] = [
 ];
 const MAX_ANGLE_OF_ATTACK: f64 = 30.0 * PI / 180.0;
 
+/// The longitudinal aircraft, `nx = 4`, `nθ = 8`, `na = 2` (docs/spec.md §2.2).
 #[derive(Debug, Clone)]
 pub struct Aircraft {
     spec: PlantSpec,
@@ -28,6 +29,8 @@ pub struct Aircraft {
 }
 
 impl Aircraft {
+    /// The aircraft with the paper's numbers: `ny = 4` with full observation, `ny = 3`
+    /// (`x[0..3]`) with partial, each with its own `W_x` and `V` (docs/spec.md §2.2).
     pub fn new(full_observation: bool) -> Self {
         let (ny, observation_noise, process) = if full_observation {
             (4, DMatrix::identity(4, 4), [50.0, 50.0, 0.1, 0.1])

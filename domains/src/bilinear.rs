@@ -13,6 +13,7 @@ use crate::plant::{
 
 const DT: f64 = 0.1;
 
+/// The synthetic bilinear plant `x' = A x + B a + Σ_k θ_k M_k z` of any size.
 #[derive(Debug, Clone)]
 pub struct BilinearPlant {
     spec: PlantSpec,

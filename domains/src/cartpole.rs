@@ -23,20 +23,26 @@ const ANGLE: usize = 1;
 /// Index map from the accelerations' arguments `u = [ψ, ψ̇, m_p, a]` into `z = [x, θ, a]`.
 const U_IN_Z: [usize; 4] = [1, 3, 4, 5];
 
+/// Which cart-pole preset to build (docs/spec.md §2.1).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum CartPoleVariant {
     /// The paper's preset: goal `ψ = π/2`, large process noise.
-    Paper { full_observation: bool },
+    Paper {
+        /// Observe `g(x) = x` if true, `g(x) = [p, ψ]` if false.
+        full_observation: bool,
+    },
     /// Balancing near upright, full observation (docs/spec.md §2.1 `cartpole-upright`).
     Upright,
 }
 
+/// The cart-pole, `nx = 4`, `nθ = 1` (the pole mass `m_p`), `na = 1` (docs/spec.md §2.1).
 #[derive(Debug, Clone)]
 pub struct CartPole {
     spec: PlantSpec,
 }
 
 impl CartPole {
+    /// The cart-pole of `variant`, with its prior, noise, bounds, goal and episode length.
     pub fn new(variant: CartPoleVariant) -> Self {
         let (angle, process, full_observation) = match variant {
             CartPoleVariant::Paper { full_observation } => (

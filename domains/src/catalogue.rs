@@ -5,29 +5,43 @@ use thiserror::Error;
 
 use crate::{Aircraft, CartPole, CartPoleVariant, Plant};
 
+/// A plant family, named `domain` in an experiment file.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Domain {
+    /// `cartpole`, the paper's cart-pole preset (docs/spec.md §2.1).
     Cartpole,
+    /// `cartpole-upright`, the cart-pole balancing near upright, full observation only
+    /// (docs/spec.md §2.1).
     CartpoleUpright,
+    /// `aircraft`, the longitudinal aircraft (docs/spec.md §2.2).
     Aircraft,
 }
 
+/// What the plant's observation `g(x)` shows, named `observability` in an experiment file.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Observability {
+    /// Every state is observed.
     Full,
+    /// Only the leading states are observed (the cart-pole's `[p, ψ]`, the aircraft's `x[0..3]`).
     Partial,
 }
 
+/// A plant that the catalogue does not define, named by the experiment field at fault.
 #[derive(Debug, Error, PartialEq)]
 #[error("{field}: {given:?} is not available; known: {known}")]
 pub struct UnknownName {
+    /// The experiment field at fault, e.g. `observability`.
     pub field: &'static str,
+    /// The value the experiment gave.
     pub given: String,
+    /// The values that field may take here.
     pub known: String,
 }
 
+/// The plant of `domain` with `observability`, with its default numbers (docs/spec.md §2); an
+/// error for the combinations that are not defined (`cartpole-upright`, partial).
 pub fn build_plant(
     domain: Domain,
     observability: Observability,

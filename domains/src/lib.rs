@@ -2,6 +2,8 @@
 //! with their exact first and second derivatives, priors over the joint state `s = [x, θ]`, noise
 //! covariances, input bounds, goals and success tests. Nothing here knows a solver.
 
+#![warn(missing_docs)]
+
 mod aircraft;
 mod bilinear;
 mod cartpole;

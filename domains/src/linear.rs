@@ -6,6 +6,7 @@ use nalgebra::DMatrix;
 
 use crate::plant::{Plant, PlantSpec, fill_zero};
 
+/// The linear-Gaussian plant `x' = F_x x + F_θ θ + F_a a`, `g(x) = C x`.
 #[derive(Debug, Clone)]
 pub struct LinearPlant {
     spec: PlantSpec,

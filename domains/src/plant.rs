@@ -9,9 +9,13 @@ use rand_distr::StandardNormal;
 /// Sizes of a plant: state `nx`, unknown parameters `nθ`, inputs `na`, observations `ny`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Dims {
+    /// `nx`, the size of the plant state `x`.
     pub nx: usize,
+    /// `nθ`, the number of unknown parameters `θ`.
     pub ntheta: usize,
+    /// `na`, the size of the input `a`.
     pub na: usize,
+    /// `ny`, the size of the observation `o`.
     pub ny: usize,
 }
 
@@ -30,18 +34,23 @@ impl Dims {
 /// A multivariate normal distribution.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Gaussian {
+    /// The mean `μ`.
     pub mean: DVector<f64>,
+    /// The covariance `Σ`, symmetric positive semidefinite.
     pub cov: DMatrix<f64>,
 }
 
 /// Box bounds on the input, `lower ≤ a ≤ upper` element-wise.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Bounds {
+    /// `a_min`, the lower bound of each input.
     pub lower: DVector<f64>,
+    /// `a_max`, the upper bound of each input.
     pub upper: DVector<f64>,
 }
 
 impl Bounds {
+    /// The box `−limit ≤ a_i ≤ limit` on each of `na` inputs.
     pub fn symmetric(limit: f64, na: usize) -> Self {
         Self {
             lower: DVector::from_element(na, -limit),
@@ -49,12 +58,14 @@ impl Bounds {
         }
     }
 
+    /// Whether every input of `a` lies within its bounds (the bounds included).
     pub fn contains(&self, a: &DVector<f64>) -> bool {
         a.iter()
             .zip(self.lower.iter().zip(self.upper.iter()))
             .all(|(v, (lo, hi))| *lo <= *v && *v <= *hi)
     }
 
+    /// Projects `a` onto the box: each input is clamped to its bounds in place.
     pub fn clamp(&self, a: &mut DVector<f64>) {
         for ((v, lo), hi) in a.iter_mut().zip(self.lower.iter()).zip(self.upper.iter()) {
             *v = v.clamp(*lo, *hi);
@@ -66,7 +77,9 @@ impl Bounds {
 /// and goal. The physics stay in the plant's code.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PlantSpec {
+    /// The plant's name, e.g. `cartpole-full` or `aircraft-partial`.
     pub name: String,
+    /// Sizes of the state, parameters, inputs and observations.
     pub dims: Dims,
     /// Prior over the joint state `[x, θ]`; the truth is drawn from it (docs/spec.md §1).
     pub prior: Gaussian,
@@ -76,7 +89,9 @@ pub struct PlantSpec {
     pub parameter_noise: DMatrix<f64>,
     /// `V`, observation noise.
     pub observation_noise: DMatrix<f64>,
+    /// `a_min ≤ a ≤ a_max`, the box every action must obey (docs/spec.md §1).
     pub bounds: Bounds,
+    /// `T`, the number of steps of an episode.
     pub episode_length: usize,
     /// Goal state for MIAC costs; it never contains the parameters (docs/spec.md §6.2).
     pub goal: DVector<f64>,
@@ -98,8 +113,10 @@ impl PlantSpec {
 ///
 /// Derivative outputs are written into caller-owned matrices of the documented sizes.
 pub trait Plant: Send + Sync {
+    /// The plant's numbers: sizes, prior, noise, bounds, episode length and goal.
     fn spec(&self) -> &PlantSpec;
 
+    /// The same numbers, for an experiment file to override.
     fn spec_mut(&mut self) -> &mut PlantSpec;
 
     /// `next = f(x, a, θ)`.

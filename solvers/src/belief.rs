@@ -1,49 +1,61 @@
 //! The Gaussian belief `b = N(μ, Σ)` over the joint state `s = [x, θ]` (paper eq. for `b(s)`),
-//! and the scores read off it (SPEC §5).
+//! and the scores read off it (docs/spec.md §5).
 
 use domains::Gaussian;
 use nalgebra::{DMatrix, DMatrixView, DVector, DVectorView};
 use std::f64::consts::PI;
 use thiserror::Error;
 
+/// A belief `b = N(μ, Σ)` over `s = [x, θ]`; the first `nx` entries are the plant state.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Belief {
+    /// `μ = [μx, μθ]`, the joint mean (length `n = nx + nθ`).
     pub mean: DVector<f64>,
+    /// `Σ`, the joint covariance (n×n).
     pub cov: DMatrix<f64>,
     nx: usize,
 }
 
+/// Why a score cannot be read off a belief.
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum BeliefError {
+    /// `Σθθ` has no Cholesky factor, so `N(θ; μθ, Σθθ)` has no density.
     #[error("Σθθ is not positive definite")]
     ParameterCovarianceNotPositiveDefinite,
 }
 
 impl Belief {
+    /// The belief `N(mean, cov)` whose first `nx` entries are the plant state.
     pub fn new(mean: DVector<f64>, cov: DMatrix<f64>, nx: usize) -> Self {
         Self { mean, cov, nx }
     }
 
+    /// The belief equal to a plant's prior, where every episode starts (docs/spec.md §1).
     pub fn from_prior(prior: &Gaussian, nx: usize) -> Self {
         Self::new(prior.mean.clone(), prior.cov.clone(), nx)
     }
 
+    /// `nx`, the size of the plant state.
     pub fn nx(&self) -> usize {
         self.nx
     }
 
+    /// `nθ`, the number of unknown parameters.
     pub fn ntheta(&self) -> usize {
         self.mean.len() - self.nx
     }
 
+    /// `μx`, the mean of the plant state.
     pub fn state_mean(&self) -> DVectorView<'_, f64> {
         self.mean.rows(0, self.nx)
     }
 
+    /// `μθ`, the mean of the parameters.
     pub fn theta_mean(&self) -> DVectorView<'_, f64> {
         self.mean.rows(self.nx, self.ntheta())
     }
 
+    /// `Σθθ`, the parameters' block of `Σ` (nθ×nθ).
     pub fn theta_cov(&self) -> DMatrixView<'_, f64> {
         let nt = self.ntheta();
         self.cov.view((self.nx, self.nx), (nt, nt))
@@ -54,7 +66,7 @@ impl Belief {
         self.theta_cov().trace()
     }
 
-    /// `log N(θ_true; μθ, Σθθ)`, the full multivariate density (SPEC §5).
+    /// `log N(θ_true; μθ, Σθθ)`, the full multivariate density (docs/spec.md §5).
     pub fn theta_log_density(&self, theta_true: &[f64]) -> Result<f64, BeliefError> {
         let chol = self
             .theta_cov()
@@ -71,6 +83,7 @@ impl Belief {
         Ok(-0.5 * (whitened.norm_squared() + log_det + k * (2.0 * PI).ln()))
     }
 
+    /// Whether every entry of `μ` and `Σ` is finite.
     pub fn is_finite(&self) -> bool {
         self.mean
             .iter()

@@ -11,9 +11,11 @@ const STEP_SHRINK: f64 = 0.6;
 const MIN_STEP: f64 = 1e-12;
 const GRADIENT_TOLERANCE: f64 = 1e-12;
 
+/// `H_ff`, the block of `H` on the free inputs, has no Cholesky factor.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct NotPositiveDefinite;
 
+/// The projected-Newton solver of the box-constrained QP, with its preallocated buffers.
 pub struct BoxQp {
     free: Vec<bool>,
     free_count: usize,

@@ -1,11 +1,11 @@
-//! Costs seen by planners (SPEC §3, the paper's `R_t(b, a)`): a quadratic stage cost on the mean
-//! and the input, and a terminal cost on the mean plus an uncertainty measure of `Σ`.
+//! Costs seen by planners (docs/spec.md §3, the paper's `R_t(b, a)`): a quadratic stage cost on
+//! the mean and the input, and a terminal cost on the mean plus an uncertainty measure of `Σ`.
 
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-/// How the terminal cost measures the uncertainty `H(Σθθ)` (SPEC §3).
+/// How the terminal cost measures the uncertainty `H(Σθθ)` (docs/spec.md §3).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum UncertaintyMeasure {
@@ -22,19 +22,29 @@ pub enum UncertaintyMeasure {
 /// the Σθθ block, `λθ` weighs the chosen measure of Σθθ.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Cost {
+    /// `x_goal`, a plant state (nx); never the parameters (docs/spec.md §6.2).
     pub goal: DVector<f64>,
+    /// Diagonal of `Q`, the stage weight on `μx − x_goal` (nx).
     pub state_weight: DVector<f64>,
+    /// Diagonal of `R`, the weight on the input `a` (na).
     pub input_weight: DVector<f64>,
+    /// Diagonal of `Q_N`, the terminal weight on `μx − x_goal` (nx).
     pub terminal_weight: DVector<f64>,
+    /// `H`, the measure of `Σθθ` in the terminal cost.
     pub measure: UncertaintyMeasure,
+    /// `λθ`, the weight on `H(Σθθ)`.
     pub lambda_theta: f64,
+    /// `λrest`, the weight on the squares of the entries of `Σ` outside `Σθθ`.
     pub lambda_rest: f64,
 }
 
+/// A cost that does not fit the plant, or a weight that is negative or not finite.
 #[derive(Debug, Error, PartialEq)]
 #[error("{field}: {problem}")]
 pub struct CostError {
+    /// The field at fault, as the experiment's `[cost]` names it (`goal`, `q`, `r`, …).
     pub field: &'static str,
+    /// What is wrong with its value.
     pub problem: String,
 }
 

@@ -1,5 +1,6 @@
-//! The joint EKF over `s = [x, θ]` (SPEC §4 "EKF"): predict with `A = ∂f̄/∂s` at the current
-//! mean, update with `C = ∂g/∂s` at the predicted mean, Joseph-form covariance, symmetrised.
+//! The joint EKF over `s = [x, θ]` (docs/spec.md §4 "EKF"): predict with `A = ∂f̄/∂s` at the
+//! current mean, update with `C = ∂g/∂s` at the predicted mean, Joseph-form covariance,
+//! symmetrised.
 //! `CovarianceStep` is shared with BiLQR's belief dynamics, which runs the same step with the
 //! maximum-likelihood observation (paper eq. for `Σ_{t+1}`).
 
@@ -15,16 +16,21 @@ use crate::dense::{add_product, copy_block, set_identity, set_product, transpose
 /// What can go wrong in one filter step; the harness records it as the seed's typed failure.
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum EstimatorError {
+    /// The innovation covariance `S = C Σp Cᵀ + V` has no Cholesky factor.
     #[error("innovation covariance S is not positive definite")]
     InnovationNotPositiveDefinite,
+    /// The mean or the covariance has an entry that is not finite.
     #[error("the belief became non-finite")]
     NonFinite,
+    /// `Σp` or `Σ` lost positive definiteness and [`repair_positive_definite`] could not
+    /// restore it.
     #[error("the covariance is no longer positive definite")]
     CovarianceNotPositiveDefinite,
 }
 
-/// An estimator keeps a belief and folds in each (action, observation) pair (SPEC §1).
+/// An estimator keeps a belief and folds in each (action, observation) pair (docs/spec.md §1).
 pub trait Estimator: Send {
+    /// The current belief `b = N(μ, Σ)`.
     fn belief(&self) -> &Belief;
 
     /// `action` was applied to the plant, then `observation` was drawn from the next state.
@@ -57,7 +63,9 @@ pub struct CovarianceStep {
     pub c: DMatrix<f64>,
     /// `diag(W_x, W_θ)`.
     pub w: DMatrix<f64>,
+    /// `V`, the observation-noise covariance (ny×ny).
     pub v: DMatrix<f64>,
+    /// `μp = f̄(μ, a)`, the predicted joint mean.
     pub predicted_mean: DVector<f64>,
     /// `Σp = A Σ Aᵀ + W`.
     pub predicted_cov: DMatrix<f64>,
@@ -74,6 +82,8 @@ pub struct CovarianceStep {
 }
 
 impl CovarianceStep {
+    /// Buffers sized for `plant`, holding its `W` and `V`; the θ block of `A` is the identity
+    /// (`θ' = θ`).
     pub fn new(plant: &dyn Plant) -> Self {
         let spec = plant.spec();
         let d = spec.dims;
@@ -214,6 +224,7 @@ pub struct Ekf {
 }
 
 impl Ekf {
+    /// An EKF on `plant` that starts from the belief `prior`.
     pub fn new(plant: Arc<dyn Plant>, prior: Belief) -> Self {
         let step = CovarianceStep::new(plant.as_ref());
         let ny = plant.spec().dims.ny;
@@ -280,13 +291,13 @@ impl Estimator for Ekf {
 const REPAIR_FLOOR: f64 = 1e-10;
 
 /// Makes a symmetric matrix with a positive, finite diagonal positive definite again by raising
-/// the eigenvalues of its correlation matrix `D^-½ Σ D^-½` to [`REPAIR_FLOOR`]; returns false if
+/// the eigenvalues of its correlation matrix `D^-½ Σ D^-½` to at least 1e-10; returns false if
 /// the diagonal rules that out.
 ///
-/// Only seeds whose states have grown by many orders of magnitude need it (SPEC §1 keeps those in
-/// the benchmark): there the posterior correlations come within rounding of ±1 and the Joseph
-/// update, exact in real arithmetic, leaves Σ indefinite in the last bits. Healthy seeds never
-/// reach this code, so their numbers are untouched.
+/// Only seeds whose states have grown by many orders of magnitude need it (docs/spec.md §1 keeps
+/// those in the benchmark): there the posterior correlations come within rounding of ±1 and the
+/// Joseph update, exact in real arithmetic, leaves Σ indefinite in the last bits. Healthy seeds
+/// never reach this code, so their numbers are untouched.
 pub fn repair_positive_definite(cov: &mut DMatrix<f64>) -> bool {
     let scale = cov.diagonal().map(f64::sqrt);
     if !scale.iter().all(|s| s.is_finite() && *s > 0.0) {

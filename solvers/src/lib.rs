@@ -1,6 +1,8 @@
-//! Estimators and planners of miac-bench (SPEC §4). A solver is a `Planner` plus an
+//! Estimators and planners of miac-bench (docs/spec.md §4). A solver is a `Planner` plus an
 //! `Estimator`; both read a plant only through `domains::Plant`. Nothing here knows the harness,
 //! files or recordings.
+
+#![warn(missing_docs)]
 
 mod belief;
 mod bilqr;

@@ -1,6 +1,6 @@
-//! Certainty-equivalent receding-horizon MPC (SPEC §4 "MPC", §6 items 4–5): the mean dynamics
-//! with `θ = μθ` from `x₀ = μx`, the task's stage and terminal costs (SPEC §3) over `N` steps,
-//! box-bounded inputs, solved by sequential quadratic programming with `clarabel`.
+//! Certainty-equivalent receding-horizon MPC (docs/spec.md §4 "MPC", §6.4, §6.5): the mean
+//! dynamics with `θ = μθ` from `x₀ = μx`, the task's stage and terminal costs (docs/spec.md §3)
+//! over `N` steps, box-bounded inputs, solved by sequential quadratic programming with `clarabel`.
 //!
 //! **Formulation: condensed.** The only constraints are the input bounds, so we eliminate the
 //! states: about a nominal `(x̄ₜ, āₜ)` rolled through the nonlinear dynamics, the linearised
@@ -36,10 +36,13 @@ use crate::{
 /// Why a QP of the SQP loop gave no step; the plan falls back to the best feasible one.
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum MpcError {
+    /// clarabel refused the QP's matrices or settings; the text is clarabel's.
     #[error("clarabel rejected the QP data: {0}")]
     Setup(String),
+    /// clarabel reported the QP (almost) primal or dual infeasible, with this status.
     #[error("the QP is infeasible ({0:?})")]
     Infeasible(SolverStatus),
+    /// clarabel stopped without a solution, with this status.
     #[error("the QP solver failed ({0:?})")]
     SolverFailed(SolverStatus),
 }
@@ -91,6 +94,8 @@ struct CondensedQp {
 }
 
 impl Mpc {
+    /// An MPC planner for `cost` on `plant`'s mean dynamics, with the horizon, tolerance and QP
+    /// cap of `settings`.
     pub fn new(plant: Arc<dyn Plant>, cost: Cost, settings: MpcSettings) -> Self {
         let spec = plant.spec();
         let d = spec.dims;

@@ -16,6 +16,7 @@ use crate::belief::Belief;
 pub enum Termination {
     /// `max|δa|` fell below the tolerance.
     Converged,
+    /// The iteration cap (`max_iterations`, `max_qp_solves`) was reached before convergence.
     MaxIterations,
     /// No step size gave a real decrease of the cost.
     LineSearchFailed,
@@ -39,26 +40,35 @@ pub struct PredictedHorizon {
     pub theta_traces: Vec<f64>,
 }
 
+/// How a plan was found, for the iteration and termination counts of the scores (docs/spec.md §5).
 #[derive(Debug, Clone, PartialEq)]
 pub struct PlanReport {
+    /// Why the planner stopped iterating.
     pub termination: Termination,
+    /// Iterations this plan took; 0 for a planner that does not iterate.
     pub iterations: usize,
+    /// What the planner predicts over its horizon, if it predicts anything.
     pub predicted: Option<PredictedHorizon>,
 }
 
+/// A planner's answer for one step: the input and how it was found.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Plan {
     /// The input to apply now; always inside the plant's bounds.
     pub action: DVector<f64>,
+    /// How the plan was found.
     pub report: PlanReport,
 }
 
+/// Why a planner gave no input; the harness records it as the seed's typed failure.
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum PlanError {
+    /// The belief or the chosen input is not finite; the text says which.
     #[error("the planner produced no finite input: {0}")]
     NonFinite(String),
 }
 
+/// A receding-horizon planner: one input per step from the current belief (docs/spec.md §4).
 pub trait Planner: Send {
     /// Chooses the input for episode step `step` from `belief`. `rng` is the planner's own stream
     /// of the seed, so random planners stay reproducible and never touch the plant's noise.

@@ -1,4 +1,4 @@
-//! Random inputs, uniform inside the plant's box bounds (SPEC §4 "Random").
+//! Random inputs, uniform inside the plant's box bounds (docs/spec.md §4 "Random").
 
 use domains::Bounds;
 use nalgebra::DVector;
@@ -6,11 +6,14 @@ use rand::{Rng, RngCore};
 
 use crate::{Belief, Plan, PlanError, PlanReport, Planner, Termination};
 
+/// The Random planner: each input uniform in `[a_min, a_max]`, drawn from the seed's planner
+/// stream (docs/spec.md §7).
 pub struct RandomPlanner {
     bounds: Bounds,
 }
 
 impl RandomPlanner {
+    /// A planner whose inputs lie inside `bounds`.
     pub fn new(bounds: Bounds) -> Self {
         Self { bounds }
     }

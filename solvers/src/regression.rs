@@ -1,6 +1,7 @@
-//! Bayesian regression of θ from consecutive observed states (SPEC §4 "Regression", §6 item 6),
-//! for full observation `g(x) = x`. The state part of the belief is the latest observation with
-//! covariance `V`; the θ part is the regression posterior with the EKF's prior on θ.
+//! Bayesian regression of θ from consecutive observed states (docs/spec.md §4 "Regression",
+//! §6.6), for full observation `g(x) = x`. The state part of the belief is the latest
+//! observation with covariance `V`; the θ part is the regression posterior with the EKF's prior
+//! on θ.
 //!
 //! **Model.** Each step gives the residual `eₜ = oₜ₊₁ − f(x̂ₜ, aₜ, θ)` of the exact Euler
 //! dynamics, where `x̂ₜ` is the previous observation (the prior mean `μx₀` at the first step).
@@ -16,7 +17,7 @@
 //!
 //! **Linear in θ.** Write `f(x, a, θ) ≈ f(x, a, θ̂) + F_θ (θ − θ̂)` at the current posterior mean
 //! `θ̂`, so `yₜ = oₜ₊₁ − f(x̂ₜ, aₜ, θ̂) + F_θ θ̂ = F_θ θ + eₜ`, and update the information form
-//! `Λ ← Λ + ε_Φᵀ Sₜ⁻¹ ε_Φ`, `η ← η + ε_Φᵀ Sₜ⁻¹ ε_y`, where `εₜ = ε_y − ε_Φ θ` (SPEC §4:
+//! `Λ ← Λ + ε_Φᵀ Sₜ⁻¹ ε_Φ`, `η ← η + ε_Φᵀ Sₜ⁻¹ ε_y`, where `εₜ = ε_y − ε_Φ θ` (docs/spec.md §4:
 //! `Σθθ = Λ⁻¹ = (Σ₀⁻¹ + Σ Φᵀ R⁻¹ Φ)⁻¹`). For plants affine in θ (the aircraft's `θ_A x₀ + θ_B a₀`, the
 //! linear plant) this is exact, and on a linear-Gaussian plant the posterior equals the Kalman
 //! filter's marginal on θ. `Jₜ` is evaluated at `θ̂`, the one plug-in of the aircraft.
@@ -47,12 +48,22 @@ use crate::{Belief, Estimator, EstimatorError};
 /// Why regression cannot run on a plant; the tables print "–".
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum NotApplicable {
+    /// The plant does not observe its whole state.
     #[error("{plant}: regression needs full observation g(x) = x")]
-    PartialObservation { plant: String },
+    PartialObservation {
+        /// The plant's name.
+        plant: String,
+    },
+    /// The prior `Σθθ` has no Cholesky factor, so the prior information `Σθθ⁻¹` does not exist.
     #[error("{plant}: the prior Σθθ is not positive definite")]
-    SingularPrior { plant: String },
+    SingularPrior {
+        /// The plant's name.
+        plant: String,
+    },
 }
 
+/// The Regression estimator: the regression posterior on θ, and the latest observation with
+/// covariance `V` for x (docs/spec.md §4).
 pub struct Regression {
     plant: Arc<dyn Plant>,
     belief: Belief,

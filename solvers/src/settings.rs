@@ -4,11 +4,15 @@
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
+/// A planner setting outside its range, named by its experiment field.
 #[derive(Debug, Error, PartialEq)]
 #[error("{field} = {value} is out of range: {allowed}")]
 pub struct SettingsError {
+    /// The field at fault, with its table, e.g. `mpc.horizon`.
     pub field: String,
+    /// The value given, as text.
     pub value: String,
+    /// The range the field allows.
     pub allowed: &'static str,
 }
 
@@ -75,9 +79,11 @@ impl Default for BilqrSettings {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct MpcSettings {
+    /// `N`, the number of steps planned ahead. Default 10.
     pub horizon: usize,
-    /// Re-linearise until no input of the plan moves by more than this.
+    /// Re-linearise until no input of the plan moves by more than this. Default 1e-4.
     pub tolerance: f64,
+    /// The most QP solves per plan; reaching it ends the plan as `max-iterations`. Default 10.
     pub max_qp_solves: usize,
 }
 
@@ -203,6 +209,7 @@ impl BilqrSettings {
 }
 
 impl MpcSettings {
+    /// Checks every field against its range; the error names the first one outside it.
     pub fn validate(&self) -> Result<(), SettingsError> {
         check_count("mpc.horizon", self.horizon, 1000)?;
         check_count("mpc.max_qp_solves", self.max_qp_solves, 1000)?;
