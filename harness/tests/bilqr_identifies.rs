@@ -1,6 +1,7 @@
 //! BiLQR buys information: on aircraft full observation (SysID, 150 seeds, common random numbers)
 //! its final tr(Σθθ) is below Random + EKF's on every seed as measured (150 of 150; means 8.62
-//! against 14.74), asserted with margins: lower on at least 145 seeds, a mean below 0.7 of Random's.
+//! against 14.74), asserted with margins: lower on at least 145 seeds, a mean below 0.65 of
+//! Random's (measured 0.585).
 
 mod common;
 
@@ -52,6 +53,7 @@ fn bilqr_identifies_aircraft_better_than_random_inputs() {
         "only {} seeds completed in both",
         pairs.len()
     );
-    assert!(mean(|p| p.0) < 0.7 * mean(|p| p.1));
+    // B̃ without ∂Σ'/∂a, the inputs' main channel to information here, gives 0.705.
+    assert!(mean(|p| p.0) < 0.65 * mean(|p| p.1));
     assert!(wins >= 145 && p < 1e-30, "{wins} of {}: p = {p}", pairs.len());
 }
