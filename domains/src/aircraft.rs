@@ -63,6 +63,7 @@ impl Aircraft {
             observation_noise,
             bounds: Bounds::symmetric(5.0, 2),
             episode_length: 30,
+            time_step: DT,
             goal: DVector::from_vec(vec![100.0, 0.0, 0.0, 0.0]),
         };
         let mut known_a = Matrix4::zeros();

@@ -65,6 +65,7 @@ impl BilinearPlant {
             observation_noise: DMatrix::identity(nx, nx) * 0.01,
             bounds: Bounds::symmetric(1.0, na),
             episode_length: 30,
+            time_step: DT,
             goal: DVector::zeros(nx),
         };
         Self { spec, a, b, modes }

@@ -83,6 +83,7 @@ impl CartPole {
             observation_noise: DMatrix::identity(ny, ny) * 0.01,
             bounds: Bounds::symmetric(10.0, 1),
             episode_length: 30,
+            time_step: DT,
             goal: DVector::from_vec(vec![0.0, goal_angle, 0.0, 0.0]),
         };
         Self { spec }

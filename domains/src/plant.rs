@@ -93,6 +93,8 @@ pub struct PlantSpec {
     pub bounds: Bounds,
     /// `T`, the number of steps of an episode.
     pub episode_length: usize,
+    /// `δt`, the simulated time of one step, in seconds (for outputs: plots, recordings).
+    pub time_step: f64,
     /// Goal state for MIAC costs; it never contains the parameters (docs/spec.md §6.2).
     pub goal: DVector<f64>,
 }

@@ -101,10 +101,16 @@ pub struct Experiment {
     pub name: String,
     pub domain: Domain,
     pub observability: Observability,
+    /// The solvers to run, in the order of the result files; change with [`Self::set_solvers`].
     pub solvers: Vec<String>,
+    /// The solver the others are compared with in paired sign tests: the file's `reference`, or
+    /// its first solver.
+    pub reference: String,
     pub seeds: u32,
     pub cell: Cell,
-    /// The file as written, for the record (recordings store it); `seeds` may override its count.
+    /// The file as written, for the record (recordings store it), with the solvers and the
+    /// reference that [`Self::set_solvers`] and [`Self::set_reference`] chose; `seeds` may
+    /// override its count.
     pub source: String,
 }
 
@@ -116,6 +122,7 @@ struct ExperimentFile {
     observability: Observability,
     task: Task,
     solvers: Vec<String>,
+    reference: Option<String>,
     seeds: u32,
     steps: Option<usize>,
     streams: Option<String>,
@@ -192,6 +199,7 @@ impl Experiment {
             name: file.name,
             domain: file.domain,
             observability: file.observability,
+            reference: file.solvers[0].clone(),
             solvers: file.solvers,
             seeds: 0,
             source: text.to_owned(),
@@ -209,7 +217,56 @@ impl Experiment {
             },
         };
         experiment.set_seeds(file.seeds)?;
+        if let Some(reference) = file.reference {
+            experiment.set_reference(reference)?;
+        }
         Ok(experiment)
+    }
+
+    /// Runs `solvers` instead of the file's list (the CLI's `--solvers`), checked as the file's
+    /// list is; the reference stays if it is among them, else it becomes the first of them.
+    pub fn set_solvers(
+        &mut self,
+        solvers: Vec<String>,
+        registry: &Registry,
+    ) -> Result<(), ConfigError> {
+        check_solvers(&solvers, registry)?;
+        if !solvers.contains(&self.reference) {
+            self.reference = solvers[0].clone();
+        }
+        self.solvers = solvers;
+        self.source = self.rewritten_source();
+        Ok(())
+    }
+
+    /// Compares every other solver with `reference` (the CLI's `--reference`); it must be one of
+    /// the solvers.
+    pub fn set_reference(&mut self, reference: String) -> Result<(), ConfigError> {
+        if !self.solvers.contains(&reference) {
+            return Err(invalid(
+                "reference",
+                format!(
+                    "{reference:?} is not among the solvers; choose one of: {}",
+                    self.solvers.join(", ")
+                ),
+            ));
+        }
+        self.reference = reference;
+        self.source = self.rewritten_source();
+        Ok(())
+    }
+
+    /// `source` with its `solvers` and `reference` as they are now, comments and layout kept.
+    fn rewritten_source(&self) -> String {
+        let Ok(mut document) = self.source.parse::<toml_edit::DocumentMut>() else {
+            return self.source.clone();
+        };
+        document["solvers"] = toml_edit::value(toml_edit::Array::from_iter(&self.solvers));
+        let default_reference = self.solvers.first() == Some(&self.reference);
+        if document.contains_key("reference") || !default_reference {
+            document["reference"] = toml_edit::value(&self.reference);
+        }
+        document.to_string()
     }
 
     /// Runs seeds `0..seeds`; also the CLI's `--seeds`.
@@ -450,6 +507,26 @@ mod tests {
         assert!(e.cell.plant.success(&[0.0, 3.1, 0.0, 0.0]));
         assert!(!e.cell.plant.success(&[0.0, 1.5, 0.0, 0.0]));
         assert_eq!(e.cell.parameter_jumps[0].step, 5);
+    }
+
+    #[test]
+    fn chosen_solvers_and_reference_are_written_into_the_stored_file() {
+        let registry = Registry::builtin();
+        let text = QUICKSTART.replace("seeds =", "# a comment that stays\nseeds =");
+        let mut e = Experiment::from_toml(&text, &registry).unwrap();
+        assert_eq!(e.reference, e.solvers[0]);
+        e.set_solvers(vec!["bilqr".into(), "random+ekf".into()], &registry)
+            .unwrap();
+        e.set_reference("random+ekf".into()).unwrap();
+        let stored = Experiment::from_toml(&e.source, &registry).unwrap();
+        assert_eq!(stored.solvers, ["bilqr", "random+ekf"]);
+        assert_eq!(stored.reference, "random+ekf");
+        assert!(e.source.contains("# a comment that stays"), "{}", e.source);
+        let err = e.set_reference("mpc+ekf".into()).unwrap_err();
+        assert!(
+            err.to_string().starts_with("reference: \"mpc+ekf\""),
+            "{err}"
+        );
     }
 
     #[test]

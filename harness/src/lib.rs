@@ -18,10 +18,27 @@
 //! | [`record`] | Rerun recordings (feature `record`) |
 //! | [`paper`] | the cells of the paper's tables, `miac reproduce`, tables and plots |
 //! | [`fixtures`] | the golden fixtures |
+//! | [`cli`] | the `miac` command, for any registry (feature `record`) |
+//! | [`prelude`] | what a planner written elsewhere needs |
 
 /// The crates a planner written elsewhere implements against, at the versions the harness uses.
-pub use {domains, solvers};
+pub use {domains, nalgebra, rand, rand_chacha, solvers};
 
+/// What a planner written in another crate needs, at the harness's versions of every crate:
+/// `use harness::prelude::*;`. A crate that depends on `harness` alone builds with it.
+pub mod prelude {
+    pub use crate::experiment::{Experiment, load_experiment};
+    pub use crate::registry::{self, NotApplicable, Registry, SolverContext};
+    pub use domains::{Bounds, Plant, PlantSpec};
+    pub use nalgebra::{self, DMatrix, DVector};
+    pub use rand::{self, Rng, RngCore};
+    pub use solvers::{
+        Belief, Estimator, Plan, PlanError, PlanReport, Planner, PredictedHorizon, Termination,
+    };
+}
+
+#[cfg(feature = "record")]
+pub mod cli;
 pub mod experiment;
 pub mod fixtures;
 pub mod fs;

@@ -12,6 +12,7 @@ use serde::Serialize;
 
 use crate::experiment::{Experiment, Task, file_name_of};
 use crate::fs::{WriteError, write_atomic};
+use crate::paired::PairedComparison;
 use crate::run::ExperimentResults;
 use crate::score::{DIVERGENCE_THRESHOLD, MeanSe, Metric, SeedOutcome, SeedScore};
 
@@ -256,6 +257,7 @@ pub fn summary_markdown(experiment: &Experiment, results: &ExperimentResults) ->
         "\nMean ± standard error over the seeds that did not fail, at the final step. Diverged: \
          seeds whose true state passed |x| > {DIVERGENCE_THRESHOLD:e}, counted but not failed."
     );
+    out += &paired_markdown(experiment, results);
     let failed: Vec<String> = results
         .scored()
         .flat_map(|(solver, scored)| {
@@ -294,6 +296,42 @@ pub fn summary_markdown(experiment: &Experiment, results: &ExperimentResults) ->
             &mut out,
             &[solver.to_owned(), mean_se(s.mean_iterations), terminations],
         );
+    }
+    out
+}
+
+/// Every other solver against the experiment's reference, per metric: the seeds where it was
+/// better and worse, with an exact sign test; empty if the reference does not apply to the cell.
+fn paired_markdown(experiment: &Experiment, results: &ExperimentResults) -> String {
+    let reference = &experiment.reference;
+    let Some((_, reference_scores)) = results.scored().find(|(name, _)| *name == reference) else {
+        return String::new();
+    };
+    let others: Vec<_> = results
+        .scored()
+        .filter(|(name, _)| *name != reference)
+        .collect();
+    if others.is_empty() {
+        return String::new();
+    }
+    let metrics = Metric::of_task(experiment.cell.task);
+    let mut out = format!(
+        "\n## Paired against {reference}\n\nFor each solver, the seeds where it did better and worse \
+         than {reference}, of the seeds both completed (the rest tie), and the p-value of an exact \
+         two-sided sign test over the untied seeds. Better: lower tr(Σθθ), higher log p(θ̂), lower \
+         cost, higher success.\n\n"
+    );
+    let mut columns = vec!["solver"];
+    columns.extend(metrics.iter().map(|m| m.markdown()));
+    table_header(&mut out, &columns);
+    for (solver, scored) in others {
+        let mut row = vec![solver.to_owned()];
+        row.extend(
+            metrics.iter().map(|m| {
+                PairedComparison::of(&scored.seeds, &reference_scores.seeds, *m).markdown()
+            }),
+        );
+        table_row(&mut out, &row);
     }
     out
 }

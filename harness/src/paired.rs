@@ -1,36 +1,40 @@
-//! BiLQR against a baseline on the seeds both completed (docs/spec.md §5: common random numbers make the
-//! seeds pairs): how often BiLQR was better per metric, and an exact two-sided sign test on it.
+//! One solver against a reference on the seeds both completed (docs/spec.md §5: common random
+//! numbers make the seeds pairs): how often it was better per metric, and an exact two-sided sign
+//! test on it.
 
 use std::cmp::Ordering;
 
 use crate::score::{Metric, SeedOutcome, SeedScore};
 
-/// One baseline, one metric.
+/// One solver against a reference solver on one metric.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PairedComparison {
     /// Seeds that both solvers completed.
     pub common: usize,
-    pub bilqr_better: usize,
-    pub bilqr_worse: usize,
+    /// Seeds where the solver did better than the reference.
+    pub better: usize,
+    /// Seeds where it did worse; the others tie.
+    pub worse: usize,
     /// Exact two-sided sign test on the untied pairs; `None` if every pair ties.
     pub p_value: Option<f64>,
 }
 
 impl PairedComparison {
-    /// Pairs the two solvers' seeds by index; a value that does not compare (NaN) is a tie.
-    pub fn of(bilqr: &[SeedScore], baseline: &[SeedScore], metric: Metric) -> Self {
+    /// `solver` against `reference`, their seeds paired by index; a value that does not compare
+    /// (NaN) is a tie.
+    pub fn of(solver: &[SeedScore], reference: &[SeedScore], metric: Metric) -> Self {
         let completed = |s: &SeedScore| match &s.outcome {
             SeedOutcome::Completed(m) => metric.value(m),
             SeedOutcome::Failed(_) => None,
         };
         let (mut common, mut better, mut worse) = (0, 0, 0);
-        for (b, other) in bilqr.iter().zip(baseline) {
-            debug_assert_eq!(b.seed, other.seed);
-            let (Some(b), Some(other)) = (completed(b), completed(other)) else {
+        for (s, r) in solver.iter().zip(reference) {
+            debug_assert_eq!(s.seed, r.seed);
+            let (Some(s), Some(r)) = (completed(s), completed(r)) else {
                 continue;
             };
             common += 1;
-            let order = b.partial_cmp(&other).unwrap_or(Ordering::Equal);
+            let order = s.partial_cmp(&r).unwrap_or(Ordering::Equal);
             let order = if metric.higher_is_better() {
                 order
             } else {
@@ -44,10 +48,32 @@ impl PairedComparison {
         }
         Self {
             common,
-            bilqr_better: better,
-            bilqr_worse: worse,
+            better,
+            worse,
             p_value: sign_test(better, worse),
         }
+    }
+}
+
+impl PairedComparison {
+    /// `better–worse of common, p = …`, as the tables and summaries print it.
+    pub fn markdown(&self) -> String {
+        format!(
+            "{}–{} of {}, p = {}",
+            self.better,
+            self.worse,
+            self.common,
+            p_value(self.p_value)
+        )
+    }
+}
+
+/// `p` with three decimals, or two significant digits below 1e-3; "–" when every pair tied.
+pub fn p_value(p: Option<f64>) -> String {
+    match p {
+        None => "–".to_owned(),
+        Some(p) if p >= 1e-3 => format!("{p:.3}"),
+        Some(p) => format!("{p:.1e}"),
     }
 }
 
@@ -76,6 +102,13 @@ pub fn sign_test(better: usize, worse: usize) -> Option<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn p_values_print_with_three_decimals_or_two_digits() {
+        assert_eq!(p_value(Some(1.234e-9)), "1.2e-9");
+        assert_eq!(p_value(Some(0.04567)), "0.046");
+        assert_eq!(p_value(None), "–");
+    }
 
     #[test]
     fn sign_test_matches_hand_computed_binomial_tails() {

@@ -124,6 +124,20 @@ pub struct ExperimentResults {
     pub wall_time: Duration,
 }
 
+/// An experiment with its results: what the paper's tables and plots read, and what a crate of
+/// its own can build from any run.
+pub struct CellResults {
+    pub experiment: Experiment,
+    pub results: ExperimentResults,
+}
+
+impl CellResults {
+    /// Rollouts of the solvers that apply to the cell.
+    pub fn rollouts(&self) -> usize {
+        self.results.scored().map(|(_, s)| s.seeds.len()).sum()
+    }
+}
+
 impl ExperimentResults {
     /// The solvers that apply to the cell, by name, in the experiment's order.
     pub fn scored(&self) -> impl Iterator<Item = (&str, &ScoredSolver)> {

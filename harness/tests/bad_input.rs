@@ -27,13 +27,20 @@ fn quickstart() -> String {
 
 /// Runs `miac run` on `text` and checks for a one-line error containing every piece of `expected`.
 fn assert_refused(name: &str, text: &str, expected: &[&str]) {
+    assert_refused_with(name, text, &[], expected);
+}
+
+/// [`assert_refused`] with more arguments after the file.
+fn assert_refused_with(name: &str, text: &str, args: &[&str], expected: &[&str]) {
     let file = write(name, text);
-    let out = miac(&[
+    let mut all = vec![
         "run",
         file.to_str().unwrap(),
         "--out",
         "/nonexistent/never-written",
-    ]);
+    ];
+    all.extend(args);
+    let out = miac(&all);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{name}: {stderr}");
     assert_eq!(stderr.lines().count(), 1, "{name}: not one line: {stderr}");
@@ -150,6 +157,32 @@ fn bad_settings_and_arguments_are_refused() {
     let out = miac(&["run", file.to_str().unwrap(), "--seeds", "0"]);
     assert_eq!(out.status.code(), Some(2));
     assert_eq!(String::from_utf8_lossy(&out.stderr).lines().count(), 1);
+}
+
+#[test]
+fn solvers_and_reference_flags_are_checked_like_the_file() {
+    let text = experiment_toml("cartpole", "full", "sysid", &["random+ekf", "bilqr"], 3);
+    let known = ["known: bilqr, random+ekf"];
+    assert_refused_with(
+        "solvers-unknown",
+        &text,
+        &["--solvers", "bilqr,chirp"],
+        &known,
+    );
+    assert_refused_with(
+        "solvers-twice",
+        &text,
+        &["--solvers", "bilqr,random+ekf,bilqr"],
+        &["solvers: \"bilqr\" is listed twice"],
+    );
+    assert_refused_with(
+        "reference-absent",
+        &text,
+        &["--solvers", "bilqr", "--reference", "random+ekf"],
+        &["reference: \"random+ekf\" is not among the solvers; choose one of: bilqr"],
+    );
+    let text = text.replace("seeds = 3", "seeds = 3\nreference = \"mpc+ekf\"");
+    assert_refused("reference-field", &text, &["reference: \"mpc+ekf\""]);
 }
 
 #[test]

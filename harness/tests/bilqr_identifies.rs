@@ -55,5 +55,9 @@ fn bilqr_identifies_aircraft_better_than_random_inputs() {
     );
     // B̃ without ∂Σ'/∂a, the inputs' main channel to information here, gives 0.705.
     assert!(mean(|p| p.0) < 0.65 * mean(|p| p.1));
-    assert!(wins >= 145 && p < 1e-30, "{wins} of {}: p = {p}", pairs.len());
+    assert!(
+        wins >= 145 && p < 1e-30,
+        "{wins} of {}: p = {p}",
+        pairs.len()
+    );
 }

@@ -43,9 +43,11 @@ const AIRCRAFT: MiacCell = MiacCell {
 fn rollouts(cell: &MiacCell, steps: usize) -> (Experiment, Vec<Rollout>) {
     let registry = Registry::builtin();
     let path = format!("{}/experiments/{}", env!("CARGO_MANIFEST_DIR"), cell.file);
-    let text = std::fs::read_to_string(path)
-        .unwrap()
-        .replacen("[cost]", &format!("steps = {steps}\n\n[cost]"), 1);
+    let text = std::fs::read_to_string(path).unwrap().replacen(
+        "[cost]",
+        &format!("steps = {steps}\n\n[cost]"),
+        1,
+    );
     let experiment = Experiment::from_toml(&text, &registry).unwrap();
     let done = experiment
         .solvers
@@ -137,7 +139,11 @@ fn check(cell: &MiacCell) -> Vec<usize> {
         successes_seen.push(successes);
         checked += 1;
     }
-    assert!(checked >= 9, "only {checked} completed rollouts of {}", cell.file);
+    assert!(
+        checked >= 9,
+        "only {checked} completed rollouts of {}",
+        cell.file
+    );
     successes_seen
 }
 

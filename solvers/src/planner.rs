@@ -60,6 +60,21 @@ pub struct Plan {
     pub report: PlanReport,
 }
 
+impl Plan {
+    /// The plan of a planner that does not iterate: `action`, [`Termination::NotIterative`], 0
+    /// iterations, no prediction.
+    pub fn not_iterative(action: DVector<f64>) -> Self {
+        Self {
+            action,
+            report: PlanReport {
+                termination: Termination::NotIterative,
+                iterations: 0,
+                predicted: None,
+            },
+        }
+    }
+}
+
 /// Why a planner gave no input; the harness records it as the seed's typed failure.
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum PlanError {
@@ -69,6 +84,18 @@ pub enum PlanError {
 }
 
 /// A receding-horizon planner: one input per step from the current belief (docs/spec.md §4).
+///
+/// The contract the harness holds every planner to:
+/// - `step` counts the episode's steps from 0; the harness builds a fresh planner for every
+///   rollout, so a planner may keep warm-start state from one step to the next.
+/// - The input must have the plant's `na` entries and lie inside `PlantSpec::bounds`; anything
+///   else fails the seed (`FailureKind::ActionOutOfBounds` in the harness), it is never clamped.
+/// - Randomness comes only from `rng`, the planner's own stream of the seed: results then
+///   depend on nothing but (experiment, seed), and other solvers' numbers do not move.
+/// - The report says how the plan was found: a planner that does not iterate reports
+///   [`Termination::NotIterative`] and 0 iterations ([`Plan::not_iterative`]); an iterative one
+///   the reason it stopped and its iterations, which the scores count.
+/// - An error is the seed's typed failure; the run goes on with the other seeds.
 pub trait Planner: Send {
     /// Chooses the input for episode step `step` from `belief`. `rng` is the planner's own stream
     /// of the seed, so random planners stay reproducible and never touch the plant's noise.

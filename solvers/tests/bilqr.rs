@@ -43,6 +43,7 @@ fn known_linear_plant() -> LinearPlant {
         observation_noise: DMatrix::identity(3, 3) * 0.1,
         bounds: Bounds::symmetric(1e3, 2),
         episode_length: 30,
+        time_step: 1.0,
         goal: DVector::zeros(3),
     };
     #[rustfmt::skip]

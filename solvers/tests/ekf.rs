@@ -39,6 +39,7 @@ fn linear_plant(rng: &mut ChaCha8Rng) -> LinearPlant {
         observation_noise: spd(rng, 2),
         bounds: Bounds::symmetric(1.0, 2),
         episode_length: 30,
+        time_step: 1.0,
         goal: DVector::zeros(3),
     };
     LinearPlant::new(
@@ -235,6 +236,7 @@ fn huge_prior_plant() -> LinearPlant {
         observation_noise: DMatrix::from_element(1, 1, v),
         bounds: Bounds::symmetric(1.0, 1),
         episode_length: 1,
+        time_step: 1.0,
         goal: DVector::zeros(2),
     };
     LinearPlant::new(

@@ -6,7 +6,7 @@ use std::path::Path;
 
 use crate::experiment::{Experiment, LoadError, load_experiment};
 use crate::registry::Registry;
-use crate::run::ExperimentResults;
+use crate::run::CellResults;
 use crate::seed_files::StoreCounts;
 
 /// Where a cell's numbers go.
@@ -51,17 +51,9 @@ pub fn load_cells(
         .collect()
 }
 
-/// One cell of a reproduction: its experiment, its results and what its per-seed files held.
-pub struct CellResults {
+/// One cell of a reproduction: where its numbers go, its results and what its per-seed files held.
+pub struct ReproducedCell {
     pub role: Role,
-    pub experiment: Experiment,
-    pub results: ExperimentResults,
+    pub cell: CellResults,
     pub store: StoreCounts,
-}
-
-impl CellResults {
-    /// Rollouts of the solvers that apply to the cell.
-    pub fn rollouts(&self) -> usize {
-        self.results.scored().map(|(_, s)| s.seeds.len()).sum()
-    }
 }

@@ -12,13 +12,13 @@ use crate::experiment::LoadError;
 use crate::fs::{WriteError, remove_stale_temporaries, write_atomic};
 use crate::output;
 use crate::registry::Registry;
-use crate::run::{ObserveRuns, RunError, RunOptions, run_observed};
+use crate::run::{CellResults, ObserveRuns, RunError, RunOptions, run_observed};
 use crate::seed_files::{Fingerprint, ProgramId, SeedFiles, StoreCounts};
 mod cells;
 pub mod plots;
 pub mod tables;
 
-pub use cells::{CELLS, CellResults, Role, load_cells};
+pub use cells::{CELLS, ReproducedCell, Role, load_cells};
 
 #[derive(Debug, Clone)]
 pub struct ReproduceOptions {
@@ -45,7 +45,7 @@ pub enum ReproduceError {
 }
 
 pub struct Reproduction {
-    pub cells: Vec<CellResults>,
+    pub cells: Vec<ReproducedCell>,
     pub wall_time: Duration,
     /// `table1.md`, `table2.md` and `time_varying.md`, for the terminal.
     pub markdown: String,
@@ -53,14 +53,14 @@ pub struct Reproduction {
 
 impl Reproduction {
     pub fn rollouts(&self) -> usize {
-        self.cells.iter().map(CellResults::rollouts).sum()
+        self.cells.iter().map(|c| c.cell.rollouts()).sum()
     }
 
     /// (cell, seed) pairs: each is one truth and noise that every solver of its cell ran on.
     pub fn seeds(&self) -> u64 {
         self.cells
             .iter()
-            .map(|c| u64::from(c.experiment.seeds))
+            .map(|c| u64::from(c.cell.experiment.seeds))
             .sum()
     }
 
@@ -97,10 +97,12 @@ pub fn reproduce(
                 source,
             })?;
         output::write_outputs(&dir, &experiment, &results)?;
-        let cell = CellResults {
+        let cell = ReproducedCell {
             role,
-            experiment,
-            results,
+            cell: CellResults {
+                experiment,
+                results,
+            },
             store: store.counts(),
         };
         eprintln!("{}", cell_line(&cell));
@@ -115,12 +117,13 @@ pub fn reproduce(
 }
 
 /// One line per cell on stderr: what ran, what was resumed, what was recomputed and why.
-fn cell_line(cell: &CellResults) -> String {
+fn cell_line(reproduced: &ReproducedCell) -> String {
+    let cell = &reproduced.cell;
     let StoreCounts {
         resumed,
         stale,
         corrupt,
-    } = cell.store;
+    } = reproduced.store;
     let mut line = format!(
         "{}: {} rollouts ({resumed} resumed) in {:.1} s",
         cell.experiment.name,
@@ -134,8 +137,14 @@ fn cell_line(cell: &CellResults) -> String {
 }
 
 /// Writes the tables, plots and `time_varying.md`; returns the Markdown files, joined.
-fn write_tables(out: &Path, cells: &[CellResults]) -> Result<String, ReproduceError> {
-    let of = |role| -> Vec<&CellResults> { cells.iter().filter(|c| c.role == role).collect() };
+fn write_tables(out: &Path, cells: &[ReproducedCell]) -> Result<String, ReproduceError> {
+    let of = |role| -> Vec<&CellResults> {
+        cells
+            .iter()
+            .filter(|c| c.role == role)
+            .map(|c| &c.cell)
+            .collect()
+    };
     let (one, two, varying) = (
         of(Role::TableOne),
         of(Role::TableTwo),

@@ -7,9 +7,8 @@ use std::fmt::Write as _;
 use plotters::prelude::*;
 use thiserror::Error;
 
-use super::cells::CellResults;
 use crate::output::{mean_se, table_header, table_row};
-use crate::run::ScoredSolver;
+use crate::run::{CellResults, ScoredSolver};
 use crate::score::{MeanSe, SeedOutcome, SeedScore};
 use crate::streams::Seed;
 

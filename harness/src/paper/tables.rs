@@ -5,12 +5,11 @@
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
-use super::cells::CellResults;
 use crate::experiment::Task;
 use crate::experiment::file_name_of;
 use crate::output::{mean_se, significant, table_header, table_row};
-use crate::paired::PairedComparison;
-use crate::run::ScoredSolver;
+use crate::paired::{PairedComparison, p_value};
+use crate::run::{CellResults, ScoredSolver};
 use crate::score::Metric;
 use crate::score::{DIVERGENCE_THRESHOLD, MeanSe};
 
@@ -147,15 +146,6 @@ fn comparisons<'a>(
     rows
 }
 
-/// `p` with three decimals, or two significant digits below 1e-3.
-fn p_value(p: Option<f64>) -> String {
-    match p {
-        None => "–".to_owned(),
-        Some(p) if p >= 1e-3 => format!("{p:.3}"),
-        Some(p) => format!("{p:.1e}"),
-    }
-}
-
 /// The failures of the table's cells, grouped by cell, solver and reason.
 fn failures(cells: &[&CellResults]) -> Vec<String> {
     let mut lines = Vec::new();
@@ -232,15 +222,7 @@ pub fn markdown(spec: TableSpec, cells: &[&CellResults]) -> String {
     table_header(&mut out, &columns);
     for (cell, baseline, per_metric) in comparisons(&spec, cells) {
         let mut row = vec![plant_label(cell), baseline];
-        row.extend(per_metric.iter().map(|c| {
-            format!(
-                "{}–{} of {}, p = {}",
-                c.bilqr_better,
-                c.bilqr_worse,
-                c.common,
-                p_value(c.p_value)
-            )
-        }));
+        row.extend(per_metric.iter().map(PairedComparison::markdown));
         table_row(&mut out, &row);
     }
     let failed = failures(cells);
@@ -357,8 +339,8 @@ pub fn latex(spec: TableSpec, cells: &[&CellResults]) -> String {
         row.extend(per_metric.iter().map(|c| {
             format!(
                 "{}--{}/{} (${}$)",
-                c.bilqr_better,
-                c.bilqr_worse,
+                c.better,
+                c.worse,
                 c.common,
                 match c.p_value {
                     None => "p = --".to_owned(),

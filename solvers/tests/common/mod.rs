@@ -226,6 +226,7 @@ pub fn linear_plant(rng: &mut ChaCha8Rng, bound: f64) -> (Arc<LinearPlant>, Line
         observation_noise: spd(rng, 3),
         bounds: Bounds::symmetric(bound, 2),
         episode_length: 30,
+        time_step: 1.0,
         goal: DVector::zeros(3),
     };
     let model = LinearModel {
