@@ -1,6 +1,7 @@
 //! Golden fixtures: the `seeds.json` of seeds `0..FIXTURE_SEEDS` of every cell of `miac
-//! reproduce`, kept in `fixtures/<experiment>.json`. Recomputing them must agree to 1e-9
-//! relative, so a change that moves any number is listed as (cell, solver, seed, metric).
+//! reproduce` and of the cells in [`FIXTURE_ONLY`], kept in `fixtures/<experiment>.json`.
+//! Recomputing them must agree to 1e-9 relative, so a change that moves any number is listed as
+//! (cell, solver, seed, metric).
 
 use std::collections::BTreeMap;
 use std::fmt;
@@ -10,8 +11,7 @@ use std::path::{Path, PathBuf};
 use serde_json::Value;
 use thiserror::Error;
 
-use crate::experiment::Experiment;
-use crate::experiment::LoadError;
+use crate::experiment::{Experiment, LoadError, load_experiment};
 use crate::fs::{WriteError, write_atomic};
 use crate::output::seeds_json;
 use crate::paper::load_cells;
@@ -19,6 +19,10 @@ use crate::registry::Registry;
 use crate::run::{RunError, RunOptions, run};
 
 pub const FIXTURE_SEEDS: u32 = 8;
+
+/// Experiment files, relative to the experiments folder, that only the fixtures run: seeds that
+/// fail or need a covariance repair.
+pub const FIXTURE_ONLY: [&str; 1] = ["fixtures/failed-and-repaired.toml"];
 
 /// Two numbers agree when `|a − b| ≤ RELATIVE_TOLERANCE · max(|a|, |b|)`.
 pub const RELATIVE_TOLERANCE: f64 = 1e-9;
@@ -53,14 +57,22 @@ pub fn compute(mut experiment: Experiment, registry: &Registry) -> Result<String
     })
 }
 
-/// `(experiment name, fixture)` of every cell, in the order of `reproduce::CELLS`.
+/// `(experiment name, fixture)` of every cell, in the order of `paper::CELLS`, then of
+/// [`FIXTURE_ONLY`].
 pub fn compute_all(
     experiments: &Path,
     registry: &Registry,
 ) -> Result<Vec<(String, String)>, FixtureError> {
-    load_cells(experiments, registry, None)?
+    let mut cells: Vec<Experiment> = load_cells(experiments, registry, None)?
         .into_iter()
-        .map(|(_, e)| Ok((e.name.clone(), compute(e, registry)?)))
+        .map(|(_, e)| e)
+        .collect();
+    for file in FIXTURE_ONLY {
+        cells.push(load_experiment(&experiments.join(file), registry, None)?);
+    }
+    cells
+        .into_iter()
+        .map(|e| Ok((e.name.clone(), compute(e, registry)?)))
         .collect()
 }
 
