@@ -28,6 +28,7 @@ use crate::paper::{self, ReproduceError, ReproduceOptions};
 use crate::record::{self, RecordOptions, Recordings, SeedList};
 use crate::registry::Registry;
 use crate::run::{NoObservers, NoStore, ObserveRuns, RunError, RunOptions, run_observed};
+use crate::writers::{Registration, Writer, WritersError};
 use clap::error::ErrorKind;
 use clap::{Args, Parser, Subcommand};
 use thiserror::Error;
@@ -130,6 +131,8 @@ enum CliError {
     #[error(transparent)]
     Config(#[from] ConfigError),
     #[error(transparent)]
+    Writers(#[from] WritersError),
+    #[error(transparent)]
     Run(#[from] RunError),
     #[error(transparent)]
     Write(#[from] WriteError),
@@ -212,13 +215,15 @@ fn execute(command: Command, registry: &Registry) -> Result<(), CliError> {
                 threads: threads.map(usize::from),
                 progress,
             };
+            let out = out.unwrap_or_else(|| PathBuf::from("results").join(&experiment.name));
+            let me = Writer::this_process(format!("run {}", experiment.name), None);
+            let _registration = Registration::acquire(&out, &me, &|w| eprintln!("warning: {w}"))?;
             let recordings = record.recordings();
             let observers: &dyn ObserveRuns = match &recordings {
                 Some(recordings) => recordings,
                 None => &NoObservers,
             };
             let results = run_observed(&experiment, registry, &options, &NoStore, observers)?;
-            let out = out.unwrap_or_else(|| PathBuf::from("results").join(&experiment.name));
             output::write_outputs(&out, &experiment, &results)?;
             println!("{}", output::summary_markdown(&experiment, &results));
             println!("{}", output::timing_markdown(&results));

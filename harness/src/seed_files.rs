@@ -99,12 +99,17 @@ pub struct StoreCounts {
 }
 
 impl SeedFiles {
-    /// Removes the temporary files an interrupted run left in `cell_dir/seeds/*/`.
-    pub fn open(cell_dir: &Path, fingerprint: Fingerprint) -> Result<Self, WriteError> {
+    /// Removes the temporary files an interrupted run left in `cell_dir/seeds/*/`: those of
+    /// writers that are not `live`.
+    pub fn open(
+        cell_dir: &Path,
+        fingerprint: Fingerprint,
+        live: &dyn Fn(&str) -> bool,
+    ) -> Result<Self, WriteError> {
         let dir = cell_dir.join("seeds");
         if let Ok(entries) = fs::read_dir(&dir) {
             for entry in entries.flatten() {
-                remove_stale_temporaries(&entry.path())?;
+                remove_stale_temporaries(&entry.path(), live)?;
             }
         }
         Ok(Self {

@@ -208,6 +208,16 @@ fn a_good_experiment_writes_its_four_result_files() {
     let json: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out_dir.join("seeds.json")).unwrap()).unwrap();
     assert_eq!(json["results"].as_array().unwrap().len(), 3);
-    let leftovers = std::fs::read_dir(&out_dir).unwrap().count();
-    assert_eq!(leftovers, 4, "temporary files left behind");
+    let names = |dir: &std::path::Path| -> Vec<String> {
+        let mut names: Vec<String> = std::fs::read_dir(dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        names.sort();
+        names
+    };
+    let files = names(&out_dir);
+    assert_eq!(files.len(), 5, "temporary files left behind: {files:?}");
+    // The run's registration as the folder's writer ends with it; the lock file stays.
+    assert_eq!(names(&out_dir.join(".writers")), [".lock"]);
 }

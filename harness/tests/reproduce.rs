@@ -262,3 +262,83 @@ fn recording_changes_no_result_and_a_resumed_run_records_only_what_is_missing() 
     harness::record::has_footer(&aircraft).unwrap();
     assert_same_results(&plain, &recorded);
 }
+
+/// Every path below `dir` whose name ends with `suffix`.
+fn files_ending(dir: &Path, suffix: &str) -> Vec<PathBuf> {
+    let mut found = Vec::new();
+    for entry in fs::read_dir(dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.is_dir() {
+            found.extend(files_ending(&path, suffix));
+        } else if path.to_string_lossy().ends_with(suffix) {
+            found.push(path);
+        }
+    }
+    found
+}
+
+#[test]
+fn a_second_writer_is_refused_and_a_killed_one_is_taken_over() {
+    let dir = scratch_dir("reproduce-writers");
+    let clean = dir.join("clean");
+    reproduce(&experiments(), &clean, "1");
+
+    // Two runs started together on one folder: one runs, the other is refused before it writes.
+    let shared = dir.join("shared");
+    let spawn = |out: &Path| {
+        command(&experiments(), out, "1")
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let (first, second) = (spawn(&shared), spawn(&shared));
+    let outputs = [first.wait_with_output(), second.wait_with_output()].map(Result::unwrap);
+    let refused: Vec<String> = outputs
+        .iter()
+        .filter(|o| !o.status.success())
+        .map(|o| {
+            assert_eq!(o.status.code(), Some(2));
+            String::from_utf8_lossy(&o.stderr).into_owned()
+        })
+        .collect();
+    assert_eq!(refused.len(), 1, "{refused:?}");
+    let error = &refused[0];
+    assert_eq!(error.lines().count(), 1, "{error}");
+    let expected = format!(
+        "error: {} is being written by another run, `",
+        shared.display()
+    );
+    assert!(
+        error.starts_with(&expected) && error.contains(" (pid "),
+        "{error}"
+    );
+    assert_same_results(&clean, &shared);
+
+    // A run killed part-way leaves its registration and maybe a temporary file; the next run
+    // takes over with one warning and ends with the bytes of a clean run.
+    let killed = dir.join("killed");
+    let mut child = command(&experiments(), &killed, "1")
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let started = Instant::now();
+    let seeds = killed.join("table1-aircraft-full").join("seeds");
+    while !seeds.exists() && started.elapsed() < Duration::from_secs(120) {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert_eq!(files_ending(&killed.join(".writers"), ".json").len(), 1);
+    let stderr = reproduce(&experiments(), &killed, "1");
+    let warnings: Vec<&str> = stderr
+        .lines()
+        .filter(|l| l.starts_with("warning:"))
+        .collect();
+    assert_eq!(warnings.len(), 1, "{stderr}");
+    assert!(warnings[0].contains("taking over from `"), "{stderr}");
+    assert!(!stderr.contains("error:"), "{stderr}");
+    assert_same_results(&clean, &killed);
+    assert!(files_ending(&killed, ".tmp").is_empty());
+    assert!(files_ending(&killed.join(".writers"), ".json").is_empty());
+}

@@ -14,6 +14,7 @@ use crate::output;
 use crate::registry::Registry;
 use crate::run::{CellResults, ObserveRuns, RunError, RunOptions, run_observed};
 use crate::seed_files::{Fingerprint, ProgramId, SeedFiles, StoreCounts};
+use crate::writers::{Registration, Writer, WritersError};
 mod cells;
 pub mod plots;
 pub mod tables;
@@ -42,6 +43,8 @@ pub enum ReproduceError {
     Write(#[from] WriteError),
     #[error(transparent)]
     Plot(#[from] plots::PlotError),
+    #[error(transparent)]
+    Writers(#[from] WritersError),
 }
 
 pub struct Reproduction {
@@ -85,12 +88,15 @@ pub fn reproduce(
 ) -> Result<Reproduction, ReproduceError> {
     let started = Instant::now();
     let program = ProgramId::of_running_executable().map_err(ReproduceError::Program)?;
-    remove_stale_temporaries(&options.out)?;
+    let me = Writer::this_process(format!("{program:?} {options:?}"), None);
+    let registration = Registration::acquire(&options.out, &me, &|w| eprintln!("warning: {w}"))?;
+    let live = |tag: &str| registration.live_writers().contains(tag);
+    remove_stale_temporaries(&options.out, &live)?;
     let mut cells = Vec::with_capacity(CELLS.len());
     for (role, experiment) in load_cells(&options.experiments, registry, options.seeds)? {
         let dir = options.out.join(&experiment.name);
-        remove_stale_temporaries(&dir)?;
-        let store = SeedFiles::open(&dir, Fingerprint::of(&experiment, program))?;
+        remove_stale_temporaries(&dir, &live)?;
+        let store = SeedFiles::open(&dir, Fingerprint::of(&experiment, program), &live)?;
         let results = run_observed(&experiment, registry, &options.run, &store, observers)
             .map_err(|source| ReproduceError::Run {
                 name: experiment.name.clone(),
