@@ -24,10 +24,11 @@ use crate::experiment::{ConfigError, LoadError, load_experiment};
 use crate::fixtures::{self, FixtureError};
 use crate::fs::WriteError;
 use crate::output;
-use crate::paper::{self, ReproduceError, ReproduceOptions};
+use crate::paper::{self, Part, ReproduceError, ReproduceOptions};
 use crate::record::{self, RecordOptions, Recordings, SeedList};
 use crate::registry::Registry;
 use crate::run::{NoObservers, NoStore, ObserveRuns, RunError, RunOptions, run_observed};
+use crate::shards::{Shard, ShardError};
 use crate::writers::{Registration, Writer, WritersError};
 use clap::error::ErrorKind;
 use clap::{Args, Parser, Subcommand};
@@ -84,8 +85,25 @@ enum Command {
         /// Folder of the experiment files (table1/, table2/, time-varying.toml).
         #[arg(long, default_value = "harness/experiments")]
         experiments: PathBuf,
+        /// Runs only shard I of N of the (cell, seed) units and writes their per-seed files; `miac
+        /// merge` then writes the tables [default inside a Slurm array: its task's shard].
+        #[arg(long, value_name = "I/N")]
+        shard: Option<Shard>,
         #[command(flatten)]
         record: RecordArgs,
+    },
+    /// Writes the tables, plots and result files of `reproduce` from the per-seed files its
+    /// shards wrote; lists every missing (cell, solver, seed) and fails if any is missing.
+    Merge {
+        /// The seeds the shards ran, 0..N of every cell.
+        #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
+        seeds: Option<u32>,
+        /// The shards' output folder.
+        #[arg(long, default_value = "results")]
+        out: PathBuf,
+        /// Folder of the experiment files.
+        #[arg(long, default_value = "harness/experiments")]
+        experiments: PathBuf,
     },
     /// Recomputes the golden fixtures and lists every value that moved; --write replaces them.
     Fixtures {
@@ -132,6 +150,8 @@ enum CliError {
     Config(#[from] ConfigError),
     #[error(transparent)]
     Writers(#[from] WritersError),
+    #[error(transparent)]
+    Shard(#[from] ShardError),
     #[error(transparent)]
     Run(#[from] RunError),
     #[error(transparent)]
@@ -183,6 +203,11 @@ pub fn main(registry: Registry) -> ExitCode {
     match execute(cli.command, &registry) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
+            if let CliError::Reproduce(ReproduceError::Incomplete { missing, .. }) = &e {
+                for unit in missing {
+                    eprintln!("missing: {unit}");
+                }
+            }
             eprintln!("error: {e}");
             ExitCode::from(match e {
                 CliError::FixturesMoved(_) => 1,
@@ -214,6 +239,7 @@ fn execute(command: Command, registry: &Registry) -> Result<(), CliError> {
             let options = RunOptions {
                 threads: threads.map(usize::from),
                 progress,
+                ..RunOptions::default()
             };
             let out = out.unwrap_or_else(|| PathBuf::from("results").join(&experiment.name));
             let me = Writer::this_process(format!("run {}", experiment.name), None);
@@ -235,8 +261,13 @@ fn execute(command: Command, registry: &Registry) -> Result<(), CliError> {
             out,
             threads,
             experiments,
+            shard,
             record,
         } => {
+            let shard = match shard {
+                Some(shard) => Some(shard),
+                None => Shard::from_slurm(|key| std::env::var(key).ok())?,
+            };
             let options = ReproduceOptions {
                 experiments,
                 out,
@@ -244,7 +275,9 @@ fn execute(command: Command, registry: &Registry) -> Result<(), CliError> {
                 run: RunOptions {
                     threads: threads.map(usize::from),
                     progress,
+                    ..RunOptions::default()
                 },
+                part: shard.map_or(Part::Whole, Part::Shard),
             };
             let recordings = record.recordings();
             let observers: &dyn ObserveRuns = match &recordings {
@@ -252,21 +285,23 @@ fn execute(command: Command, registry: &Registry) -> Result<(), CliError> {
                 None => &NoObservers,
             };
             let done = paper::reproduce(&options, registry, observers)?;
-            println!("{}", done.markdown);
-            let seconds = done.wall_time.as_secs_f64();
-            let counts = done.store_counts();
-            println!(
-                "{} seeds of {} cells, {} rollouts ({} resumed from per-seed files), in \
-                 {seconds:.1} s: {:.1} seeds/s, {:.1} rollouts/s. Results in {}/",
-                done.seeds(),
-                done.cells.len(),
-                done.rollouts(),
-                counts.resumed,
-                done.seeds() as f64 / seconds,
-                done.rollouts() as f64 / seconds,
-                options.out.display()
-            );
+            print_reproduction(&done, &options);
             print_recordings(recordings.as_ref());
+        }
+        Command::Merge {
+            seeds,
+            out,
+            experiments,
+        } => {
+            let options = ReproduceOptions {
+                experiments,
+                out,
+                seeds,
+                run: RunOptions::default(),
+                part: Part::Merge,
+            };
+            let done = paper::reproduce(&options, registry, &NoObservers)?;
+            print_reproduction(&done, &options);
         }
         Command::Fixtures {
             write,
@@ -288,6 +323,30 @@ fn execute(command: Command, registry: &Registry) -> Result<(), CliError> {
         Command::View { file } => view(&file)?,
     }
     Ok(())
+}
+
+/// The tables (not for a shard, which writes none) and what the reproduction ran, how fast.
+fn print_reproduction(done: &paper::Reproduction, options: &ReproduceOptions) {
+    if !done.markdown.is_empty() {
+        println!("{}", done.markdown);
+    }
+    let seconds = done.wall_time.as_secs_f64();
+    let counts = done.store_counts();
+    let part = match options.part {
+        Part::Shard(shard) => format!(" (shard {shard})"),
+        Part::Whole | Part::Merge => String::new(),
+    };
+    println!(
+        "{} seeds of {} cells{part}, {} rollouts ({} resumed from per-seed files), in \
+         {seconds:.1} s: {:.1} seeds/s, {:.1} rollouts/s. Results in {}/",
+        done.seeds(),
+        done.cells.len(),
+        done.rollouts(),
+        counts.resumed,
+        done.seeds() as f64 / seconds,
+        done.rollouts() as f64 / seconds,
+        options.out.display()
+    );
 }
 
 fn print_recordings(recordings: Option<&Recordings>) {

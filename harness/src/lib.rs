@@ -13,6 +13,7 @@
 //! | [`rollout`](mod@rollout) | one episode of one solver on one seed, and its observers |
 //! | [`score`], [`paired`] | the metrics of a seed, summaries over seeds, paired sign tests |
 //! | [`run`](mod@run) | every (solver, seed) of an experiment in parallel; the seed store; run observers |
+//! | [`shards`] | a fixed, cost-balanced split of (cell, seed) units among processes |
 //! | [`writers`] | who writes a results folder: registrations, refusals, take-overs |
 //! | [`seed_files`] | per-seed result files and their fingerprint, for resuming |
 //! | [`output`] | the result files of a run: JSON, CSV, Markdown |
@@ -54,6 +55,7 @@ pub mod run;
 pub mod score;
 pub mod seed_files;
 pub mod serde_float;
+pub mod shards;
 pub mod streams;
 pub mod writers;
 

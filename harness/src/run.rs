@@ -4,6 +4,8 @@
 //! [`RunObserver`] (the Rerun recorder is one) may watch chosen seeds. The solvers of a seed run
 //! side by side, so a seed's observation is open only while they run.
 
+use std::collections::BTreeSet;
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use indicatif::{ProgressBar, ProgressStyle};
@@ -22,6 +24,8 @@ pub struct RunOptions {
     /// Threads of a local rayon pool; `None` uses rayon's global pool.
     pub threads: Option<usize>,
     pub progress: bool,
+    /// Runs only these seeds of `0..seeds` (a shard's); `None` runs them all.
+    pub only: Option<Arc<BTreeSet<u32>>>,
 }
 
 #[derive(Debug, Error)]
@@ -169,9 +173,12 @@ pub fn run_resuming(
         .iter()
         .map(|name| registry.get(name))
         .collect::<Result<Vec<_>, _>>()?;
-    let seeds = experiment.seeds;
+    let seeds: Vec<u32> = match &options.only {
+        Some(only) => only.range(..experiment.seeds).copied().collect(),
+        None => (0..experiment.seeds).collect(),
+    };
     let progress = if options.progress {
-        ProgressBar::new(u64::from(seeds) * entries.len() as u64).with_style(
+        ProgressBar::new(seeds.len() as u64 * entries.len() as u64).with_style(
             ProgressStyle::with_template("{bar:40} {pos}/{len} rollouts, {eta} left")
                 .expect("the template is valid"),
         )
@@ -181,9 +188,9 @@ pub fn run_resuming(
     let warn = |warning: &str| progress.suspend(|| eprintln!("warning: {warning}"));
     let started = Instant::now();
     let run_all = || -> Result<Vec<Vec<_>>, WriteError> {
-        (0..seeds)
-            .into_par_iter()
-            .map(|seed| {
+        seeds
+            .par_iter()
+            .map(|&seed| {
                 let seed = Seed(seed);
                 let interest = observer.map_or(Interest::None, |o| o.interest(seed));
                 // A seed to observe whose stored scores are not all there runs every solver, so

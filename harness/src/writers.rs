@@ -21,13 +21,7 @@ use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use crate::fs::{host_name, writer_tag};
-
-/// One shard of a run: `index` of `count`, from 1.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-pub struct Shard {
-    pub index: u32,
-    pub count: u32,
-}
+use crate::shards::Shard;
 
 /// A writer as its registration describes it.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]

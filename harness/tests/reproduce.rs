@@ -342,3 +342,111 @@ fn a_second_writer_is_refused_and_a_killed_one_is_taken_over() {
     assert!(files_ending(&killed, ".tmp").is_empty());
     assert!(files_ending(&killed.join(".writers"), ".json").is_empty());
 }
+
+fn miac_in(out: &Path, args: &[&str]) -> Command {
+    let mut command = Command::new(env!("CARGO_BIN_EXE_miac"));
+    command
+        .args(args)
+        .args(["--seeds", SEEDS])
+        .arg("--experiments")
+        .arg(experiments())
+        .arg("--out")
+        .arg(out);
+    command
+}
+
+/// Runs shards `indices` of `count` at once on `out`, each on one thread; all must succeed.
+fn run_shards(out: &Path, indices: impl Iterator<Item = u32>, count: u32) {
+    let children: Vec<_> = indices
+        .map(|i| {
+            miac_in(out, &["reproduce", "--threads", "1"])
+                .args(["--shard", &format!("{i}/{count}")])
+                .stdout(std::process::Stdio::null())
+                .stderr(std::process::Stdio::piped())
+                .spawn()
+                .unwrap()
+        })
+        .collect();
+    for child in children {
+        let output = child.wait_with_output().unwrap();
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert!(output.status.success(), "{stderr}");
+        assert!(!stderr.contains("warning:"), "{stderr}");
+    }
+}
+
+fn merge(out: &Path) -> Output {
+    miac_in(out, &["merge"]).output().unwrap()
+}
+
+#[test]
+fn shards_on_one_folder_merge_to_the_bytes_of_one_run() {
+    let dir = scratch_dir("reproduce-shards");
+    let clean = dir.join("clean");
+    reproduce(&experiments(), &clean, "2");
+    for count in [1, 3, 8] {
+        let out = dir.join(format!("{count}-shards"));
+        run_shards(&out, 1..=count, count);
+        // A shard writes per-seed files only.
+        assert!(!out.join("table1.md").exists());
+        let merged = merge(&out);
+        assert!(
+            merged.status.success(),
+            "{}",
+            String::from_utf8_lossy(&merged.stderr)
+        );
+        assert_same_results(&clean, &out);
+    }
+
+    // A shard killed part-way and run again completes to the same bytes.
+    let out = dir.join("killed-shard");
+    run_shards(&out, [1, 3].into_iter(), 3);
+    let mut child = miac_in(&out, &["reproduce", "--threads", "1", "--shard", "2/3"])
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let started = Instant::now();
+    let seeds = out.join("table1-cartpole-partial").join("seeds");
+    while !seeds.exists() && started.elapsed() < Duration::from_secs(120) {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let incomplete = merge(&out);
+    assert_eq!(incomplete.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&incomplete.stderr);
+    assert!(
+        stderr.lines().any(|l| l.starts_with("missing: ")),
+        "{stderr}"
+    );
+    assert!(
+        stderr.lines().last().unwrap().starts_with("error: "),
+        "{stderr}"
+    );
+    assert!(
+        !out.join("table1.md").exists(),
+        "an incomplete merge wrote tables"
+    );
+    let again = miac_in(&out, &["reproduce", "--threads", "1", "--shard", "2/3"])
+        .output()
+        .unwrap();
+    assert!(again.status.success());
+    assert!(merge(&out).status.success());
+    assert_same_results(&clean, &out);
+
+    // A missing unit is named, and the merge fails.
+    let removed = Path::new("table2-aircraft-full/seeds/mpc+ekf/1.json");
+    fs::remove_file(out.join(removed)).unwrap();
+    let incomplete = merge(&out);
+    assert_eq!(incomplete.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&incomplete.stderr);
+    let missing: Vec<&str> = stderr
+        .lines()
+        .filter(|l| l.starts_with("missing: "))
+        .collect();
+    assert_eq!(
+        missing,
+        ["missing: table2-aircraft-full · mpc+ekf · seed 1"],
+        "{stderr}"
+    );
+}

@@ -8,12 +8,16 @@ use std::time::{Duration, Instant};
 
 use thiserror::Error;
 
-use crate::experiment::LoadError;
+use std::sync::Arc;
+
+use crate::experiment::{Experiment, LoadError};
 use crate::fs::{WriteError, remove_stale_temporaries, write_atomic};
 use crate::output;
 use crate::registry::Registry;
-use crate::run::{CellResults, ObserveRuns, RunError, RunOptions, run_observed};
+use crate::run::{CellResults, ObserveRuns, RunError, RunOptions, SeedStore, run_observed};
 use crate::seed_files::{Fingerprint, ProgramId, SeedFiles, StoreCounts};
+use crate::shards::Shard;
+use crate::streams::Seed;
 use crate::writers::{Registration, Writer, WritersError};
 mod cells;
 pub mod plots;
@@ -29,6 +33,19 @@ pub struct ReproduceOptions {
     pub seeds: Option<u32>,
     /// How every cell runs.
     pub run: RunOptions,
+    pub part: Part,
+}
+
+/// What of a reproduction this process does.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Part {
+    /// Every unit, then the result files, tables and plots.
+    Whole,
+    /// Only this shard's (cell, seed) units, as per-seed files; nothing else is written.
+    Shard(Shard),
+    /// No unit: the result files, tables and plots from the per-seed files the shards wrote,
+    /// once every one of them is there.
+    Merge,
 }
 
 #[derive(Debug, Error)]
@@ -45,6 +62,13 @@ pub enum ReproduceError {
     Plot(#[from] plots::PlotError),
     #[error(transparent)]
     Writers(#[from] WritersError),
+    #[error(
+        "{} per-seed results are missing (listed above), {stale} of them present but written by \
+         another build of miac or for other settings: the shards and the merge must all run one \
+         build; run the shards that own them, then merge again",
+        missing.len()
+    )]
+    Incomplete { missing: Vec<String>, stale: usize },
 }
 
 pub struct Reproduction {
@@ -80,7 +104,8 @@ impl Reproduction {
 }
 
 /// Runs every cell and writes `out/<name>/` for each, then the tables and plots into `out/`;
-/// `observers` watch each cell's run (`miac reproduce --record`).
+/// `observers` watch each cell's run (`miac reproduce --record`). A shard runs only its units and
+/// writes only their per-seed files; a merge runs nothing and writes everything else.
 pub fn reproduce(
     options: &ReproduceOptions,
     registry: &Registry,
@@ -88,21 +113,53 @@ pub fn reproduce(
 ) -> Result<Reproduction, ReproduceError> {
     let started = Instant::now();
     let program = ProgramId::of_running_executable().map_err(ReproduceError::Program)?;
-    let me = Writer::this_process(format!("{program:?} {options:?}"), None);
-    let registration = Registration::acquire(&options.out, &me, &|w| eprintln!("warning: {w}"))?;
+    let shard = match options.part {
+        Part::Shard(shard) => Some(shard),
+        Part::Whole | Part::Merge => None,
+    };
+    // Shards of one run agree on the program, the cells and their seeds.
+    let run = format!(
+        "{program:?} reproduce {} seeds {:?}",
+        options.experiments.display(),
+        options.seeds
+    );
+    let registration =
+        Registration::acquire(&options.out, &Writer::this_process(run, shard), &|w| {
+            eprintln!("warning: {w}")
+        })?;
     let live = |tag: &str| registration.live_writers().contains(tag);
     remove_stale_temporaries(&options.out, &live)?;
+    let loaded = load_cells(&options.experiments, registry, options.seeds)?;
+    let shard_seeds = shard.map(|s| s.seeds_of(&loaded.iter().map(|(_, e)| e).collect::<Vec<_>>()));
+    if options.part == Part::Merge {
+        let (mut missing, mut stale) = (Vec::new(), 0);
+        for (_, experiment) in &loaded {
+            let dir = options.out.join(&experiment.name);
+            let store = SeedFiles::open(&dir, Fingerprint::of(experiment, program), &live)?;
+            missing.extend(missing_units(experiment, registry, &store));
+            stale += store.counts().stale;
+        }
+        if !missing.is_empty() {
+            return Err(ReproduceError::Incomplete { missing, stale });
+        }
+    }
     let mut cells = Vec::with_capacity(CELLS.len());
-    for (role, experiment) in load_cells(&options.experiments, registry, options.seeds)? {
+    for (i, (role, experiment)) in loaded.into_iter().enumerate() {
         let dir = options.out.join(&experiment.name);
         remove_stale_temporaries(&dir, &live)?;
         let store = SeedFiles::open(&dir, Fingerprint::of(&experiment, program), &live)?;
-        let results = run_observed(&experiment, registry, &options.run, &store, observers)
+        let run_options = RunOptions {
+            only: shard_seeds.as_ref().map(|s| Arc::new(s[i].clone())),
+            ..options.run.clone()
+        };
+        let results = run_observed(&experiment, registry, &run_options, &store, observers)
             .map_err(|source| ReproduceError::Run {
                 name: experiment.name.clone(),
                 source,
             })?;
-        output::write_outputs(&dir, &experiment, &results)?;
+        if shard.is_none() {
+            output::write_outputs(&dir, &experiment, &results)?;
+        }
         let cell = ReproducedCell {
             role,
             cell: CellResults {
@@ -114,12 +171,35 @@ pub fn reproduce(
         eprintln!("{}", cell_line(&cell));
         cells.push(cell);
     }
-    let markdown = write_tables(&options.out, &cells)?;
+    let markdown = match shard {
+        Some(_) => String::new(),
+        None => write_tables(&options.out, &cells)?,
+    };
     Ok(Reproduction {
         cells,
         wall_time: started.elapsed(),
         markdown,
     })
+}
+
+/// `cell · solver · seed` of every unit of `experiment` that `store` lacks, for the solvers that
+/// apply to the cell.
+fn missing_units(experiment: &Experiment, registry: &Registry, store: &SeedFiles) -> Vec<String> {
+    let mut missing = Vec::new();
+    for name in &experiment.solvers {
+        let Ok(entry) = registry.get(name) else {
+            continue;
+        };
+        if experiment.cell.build_solver(entry).is_err() {
+            continue;
+        }
+        for seed in 0..experiment.seeds {
+            if store.load(name, Seed(seed)).is_none() {
+                missing.push(format!("{} · {name} · seed {seed}", experiment.name));
+            }
+        }
+    }
+    missing
 }
 
 /// One line per cell on stderr: what ran, what was resumed, what was recomputed and why.
