@@ -177,3 +177,144 @@ impl Objective {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha20Rng;
+
+    use super::*;
+
+    const N: usize = 6;
+    const NX: usize = 3;
+
+    fn objective(measure: UncertaintyMeasure) -> Objective {
+        let cost = Cost {
+            goal: DVector::from_vec(vec![0.5, -1.0, 2.0]),
+            state_weight: DVector::from_vec(vec![1.0, 0.0, 3.0]),
+            input_weight: DVector::from_vec(vec![0.1]),
+            terminal_weight: DVector::from_vec(vec![2.0, 0.5, 0.0]),
+            measure,
+            lambda_theta: 1.7,
+            lambda_rest: 0.3,
+        };
+        Objective::new(cost, N, NX)
+    }
+
+    /// `[μ, vech(Σ)]` with a random mean and a random positive definite Σ.
+    fn belief(rng: &mut ChaCha20Rng) -> DVector<f64> {
+        let a = DMatrix::from_fn(N, N, |_, _| rng.random_range(-1.0..1.0));
+        let cov = &a * a.transpose() + DMatrix::identity(N, N) * 0.5;
+        let layout = VechLayout::new(N);
+        let mut b = DVector::zeros(N + layout.len());
+        for i in 0..N {
+            b[i] = rng.random_range(-2.0..2.0);
+        }
+        layout.pack(&cov, &mut b.as_mut_slice()[N..]);
+        b
+    }
+
+    /// Central differences of `f` along coordinate `k`: first and second derivative.
+    fn differences(
+        f: &mut dyn FnMut(&DVector<f64>) -> f64,
+        b: &DVector<f64>,
+        k: usize,
+    ) -> (f64, f64) {
+        let h = 1e-4;
+        let (mut up, mut down) = (b.clone(), b.clone());
+        up[k] += h;
+        down[k] -= h;
+        let (fu, f0, fd) = (f(&up), f(b), f(&down));
+        ((fu - fd) / (2.0 * h), (fu - 2.0 * f0 + fd) / (h * h))
+    }
+
+    /// The terminal cost of docs/spec.md §3 from the whole matrix Σ: `(μx − g)ᵀ Q_N (μx − g) +
+    /// Σ_ij Λ_ij Σ_ij²` plus `λθ H(Σθθ)` for the trace and logdet measures.
+    fn assert_terminal_value(objective: &mut Objective, b: &DVector<f64>) {
+        let cost = objective.cost.clone();
+        let mut cov = DMatrix::zeros(N, N);
+        VechLayout::new(N).unpack(&b.as_slice()[N..], &mut cov);
+        let mut expected: f64 = (0..NX)
+            .map(|i| cost.terminal_weight[i] * (b[i] - cost.goal[i]).powi(2))
+            .sum();
+        let theta = cov.view((NX, NX), (N - NX, N - NX)).into_owned();
+        for i in 0..N {
+            for j in 0..N {
+                let in_theta = i >= NX && j >= NX;
+                let lambda = match (in_theta, cost.measure) {
+                    (true, UncertaintyMeasure::Quadratic) => cost.lambda_theta,
+                    (true, _) => 0.0,
+                    (false, _) => cost.lambda_rest,
+                };
+                expected += lambda * cov[(i, j)].powi(2);
+            }
+        }
+        expected += cost.lambda_theta
+            * match cost.measure {
+                UncertaintyMeasure::Quadratic => 0.0,
+                UncertaintyMeasure::Trace => theta.trace(),
+                UncertaintyMeasure::Logdet => theta.determinant().ln(),
+            };
+        let got = objective.terminal(b);
+        assert!(
+            (got - expected).abs() < 1e-12 * (1.0 + expected.abs()),
+            "{:?}: terminal {got}, from the whole Σ {expected}",
+            cost.measure
+        );
+    }
+
+    #[test]
+    fn terminal_gradient_and_hessian_match_central_differences_for_every_measure() {
+        let mut rng = ChaCha20Rng::seed_from_u64(7);
+        for measure in [
+            UncertaintyMeasure::Quadratic,
+            UncertaintyMeasure::Trace,
+            UncertaintyMeasure::Logdet,
+        ] {
+            let mut objective = objective(measure);
+            let mut quadratic_part = self::objective(measure);
+            for _ in 0..5 {
+                let b = belief(&mut rng);
+                assert_terminal_value(&mut objective, &b);
+                let mut out = Derivatives::new(b.len(), 1);
+                out.l_b.fill(f64::NAN);
+                out.l_bb.fill(f64::NAN);
+                objective.terminal_derivatives(&b, &mut out);
+                for k in 0..b.len() {
+                    let (slope, curvature) = differences(&mut |b| objective.terminal(b), &b, k);
+                    let scale = 1.0 + slope.abs();
+                    assert!(
+                        (out.l_b[k] - slope).abs() < 1e-6 * scale,
+                        "{measure:?} ∂/∂b{k}: analytic {}, differences {slope}",
+                        out.l_b[k]
+                    );
+                    // The Hessian keeps the positive semidefinite part: all of the quadratic
+                    // measure's, none of logdet's concave curvature (trace has none).
+                    let (_, convex) = differences(
+                        &mut |b| {
+                            let measure_part = match measure {
+                                UncertaintyMeasure::Logdet => {
+                                    let vech = &b.as_slice()[N..];
+                                    quadratic_part.cost.lambda_theta
+                                        * quadratic_part.theta_logdet(vech).unwrap()
+                                }
+                                _ => 0.0,
+                            };
+                            quadratic_part.terminal(b) - measure_part
+                        },
+                        &b,
+                        k,
+                    );
+                    assert!(
+                        (out.l_bb[k] - convex).abs() < 1e-5 * (1.0 + convex.abs()),
+                        "{measure:?} ∂²/∂b{k}²: analytic {}, differences {convex}",
+                        out.l_bb[k]
+                    );
+                    if measure != UncertaintyMeasure::Logdet {
+                        assert!((curvature - convex).abs() < 1e-4 * (1.0 + convex.abs()));
+                    }
+                }
+            }
+        }
+    }
+}
