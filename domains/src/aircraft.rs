@@ -91,6 +91,7 @@ impl Plant for Aircraft {
             let drift = theta[i] * x[0] + known + theta[NX + i] * a[0];
             next[i] = x[i] + DT * drift;
         }
+        crate::perturb::ulp_all(crate::perturb::Point::PlantStep, next);
     }
 
     fn observe(&self, x: &[f64], out: &mut [f64]) {

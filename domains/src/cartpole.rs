@@ -127,6 +127,7 @@ impl Plant for CartPole {
         next[1] = x[1] + DT * x[3];
         next[2] = x[2] + DT * cart;
         next[3] = x[3] + DT * pole;
+        crate::perturb::ulp_all(crate::perturb::Point::PlantStep, next);
     }
 
     fn observe(&self, x: &[f64], out: &mut [f64]) {

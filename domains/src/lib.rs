@@ -9,6 +9,7 @@ mod bilinear;
 mod cartpole;
 mod catalogue;
 mod linear;
+pub mod perturb;
 mod plant;
 
 pub use aircraft::Aircraft;

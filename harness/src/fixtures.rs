@@ -1,7 +1,9 @@
 //! Golden fixtures: the `seeds.json` of seeds `0..FIXTURE_SEEDS` of every cell of `miac
-//! reproduce` and of the cells in [`FIXTURE_ONLY`], kept in `fixtures/<experiment>.json`.
-//! Recomputing them must agree to 1e-9 relative, so a change that moves any number is listed as
-//! (cell, solver, seed, metric).
+//! reproduce` and of the cells in [`FIXTURE_ONLY`], kept in `fixtures/<experiment>.json`, each row
+//! with its rounding spread: how far its values moved when the fixtures were written and rerun
+//! with one-ulp perturbations ([`domains::perturb`]). A recomputation must agree to within what
+//! rounding can do ([`tolerance`]); a seed whose values jumped is `sensitive` and only its
+//! [`ALWAYS_EXACT`] fields are checked. A change is listed as (cell, solver, seed, metric).
 
 use std::collections::BTreeMap;
 use std::fmt;
@@ -17,6 +19,7 @@ use crate::output::seeds_json;
 use crate::paper::load_cells;
 use crate::registry::Registry;
 use crate::run::{RunError, RunOptions, run};
+use domains::perturb::{POINTS, Point};
 
 pub const FIXTURE_SEEDS: u32 = 8;
 
@@ -24,8 +27,31 @@ pub const FIXTURE_SEEDS: u32 = 8;
 /// fail or need a covariance repair.
 pub const FIXTURE_ONLY: [&str; 1] = ["fixtures/failed-and-repaired.toml"];
 
-/// Two numbers agree when `|a − b| ≤ RELATIVE_TOLERANCE · max(|a|, |b|)`.
-pub const RELATIVE_TOLERANCE: f64 = 1e-9;
+/// A metric may move by this many times its measured rounding spread.
+pub const MARGIN: f64 = 16.0;
+
+/// And by this many units of its own last place, so that a spread of 0 allows a last-bit change.
+pub const FLOOR_ULPS: f64 = 4.0;
+
+/// A seed is sensitive when a one-ulp perturbation moves one of its metrics by more than this
+/// (relative to the metric, or absolute below 1), or changes a field that is not a metric.
+pub const JUMP: f64 = 1e-6;
+
+/// The numbers compared to within their spread; every other field is compared exactly.
+pub const METRICS: [&str; 5] = [
+    "theta_trace",
+    "log_density",
+    "cost",
+    "max_abs_state",
+    "mean_iterations",
+];
+
+/// The fields still compared exactly on a sensitive seed: whether and how it failed, not when (a
+/// failure step moves under rounding on the chaotic seeds).
+pub const ALWAYS_EXACT: [&str; 6] = ["solver", "seed", "status", "failure", "diverged", "success"];
+
+/// The key, in a fixture's header and in each of its rows, of the rounding information.
+const ROUNDING: &str = "rounding";
 
 #[derive(Debug, Error)]
 pub enum FixtureError {
@@ -39,6 +65,11 @@ pub enum FixtureError {
     Parse { path: PathBuf, message: String },
     #[error(transparent)]
     Write(#[from] WriteError),
+    #[error(
+        "writing fixtures measures rounding spreads with one-ulp perturbations; build with them: \
+         `cargo run -p harness --features perturb --bin miac -- fixtures --write`"
+    )]
+    NoPerturbation,
 }
 
 /// The fixture of one experiment: its `seeds.json`, whatever seed count the file names.
@@ -80,13 +111,14 @@ pub fn fixture_path(fixtures: &Path, name: &str) -> PathBuf {
     fixtures.join(format!("{name}.json"))
 }
 
-/// Recomputes every fixture first, then writes each atomically: a failure leaves the old set.
+/// Recomputes every fixture, unperturbed and under each perturbation of [`perturbations`], then
+/// writes each with its rounding spreads atomically: a failure leaves the old set.
 pub fn write_all(
     experiments: &Path,
     fixtures: &Path,
     registry: &Registry,
 ) -> Result<usize, FixtureError> {
-    let computed = compute_all(experiments, registry)?;
+    let computed = compute_with_spreads(experiments, registry)?;
     std::fs::create_dir_all(fixtures).map_err(|source| WriteError {
         path: fixtures.to_owned(),
         source,
@@ -96,6 +128,192 @@ pub fn write_all(
         write_atomic(&path, text.as_bytes()).map_err(|source| WriteError { path, source })?;
     }
     Ok(computed.len())
+}
+
+/// The one-ulp perturbations whose spreads a fixture stores: each point, up and down.
+pub fn perturbations() -> Vec<(Point, bool)> {
+    POINTS
+        .iter()
+        .flat_map(|&p| [(p, true), (p, false)])
+        .collect()
+}
+
+#[cfg(feature = "perturb")]
+fn compute_with_spreads(
+    experiments: &Path,
+    registry: &Registry,
+) -> Result<Vec<(String, String)>, FixtureError> {
+    domains::perturb::set(&[], true);
+    let baseline = compute_all(experiments, registry)?;
+    let mut perturbed = Vec::new();
+    for (point, up) in perturbations() {
+        domains::perturb::set(&[point], up);
+        let run = compute_all(experiments, registry);
+        domains::perturb::set(&[], true);
+        perturbed.push(run?);
+    }
+    baseline
+        .into_iter()
+        .enumerate()
+        .map(|(i, (name, text))| {
+            let path = PathBuf::from(format!("{name}.json"));
+            let mut fixture = parse(&text, &path)?;
+            let runs = perturbed
+                .iter()
+                .map(|run| parse(&run[i].1, &path))
+                .collect::<Result<Vec<_>, _>>()?;
+            annotate(&mut fixture, &runs);
+            let mut out = String::new();
+            pretty(&fixture, &key_order(&text), 0, &mut out);
+            Ok((name, out + "\n"))
+        })
+        .collect()
+}
+
+#[cfg(not(feature = "perturb"))]
+fn compute_with_spreads(
+    _experiments: &Path,
+    _registry: &Registry,
+) -> Result<Vec<(String, String)>, FixtureError> {
+    Err(FixtureError::NoPerturbation)
+}
+
+/// Adds to each row of `fixture` its `rounding`: the largest move of each metric over the
+/// perturbed `runs`, and whether the seed is sensitive; and a header saying how it was measured.
+pub fn annotate(fixture: &mut Value, runs: &[Value]) {
+    let runs: Vec<BTreeMap<RowKey, serde_json::Map<String, Value>>> = runs
+        .iter()
+        .map(|run| rows(run).into_iter().map(|(k, r)| (k, r.clone())).collect())
+        .collect();
+    let Some(Value::Array(results)) = fixture.get_mut("results") else {
+        return;
+    };
+    for row in results.iter_mut().filter_map(Value::as_object_mut) {
+        let key = (
+            row["solver"].as_str().unwrap_or_default().to_owned(),
+            row["seed"].as_u64().unwrap_or_default(),
+        );
+        let mut spread = serde_json::Map::new();
+        let mut sensitive = false;
+        for run in &runs {
+            let Some(other) = run.get(&key) else {
+                sensitive = true;
+                continue;
+            };
+            for (field, value) in row.iter().filter(|(f, _)| *f != ROUNDING) {
+                let moved = other.get(field);
+                match (value.as_f64(), moved.and_then(Value::as_f64)) {
+                    (Some(a), Some(b)) if METRICS.contains(&field.as_str()) => {
+                        let change = (a - b).abs();
+                        sensitive |= change > JUMP * a.abs().max(1.0);
+                        let widest = spread.get(field).and_then(Value::as_f64).unwrap_or(0.0);
+                        spread.insert(field.clone(), Value::from(widest.max(change)));
+                    }
+                    _ => sensitive |= moved != Some(value),
+                }
+            }
+        }
+        let mut rounding = serde_json::Map::new();
+        rounding.insert("sensitive".into(), Value::from(sensitive));
+        rounding.insert("spread".into(), Value::Object(spread));
+        row.insert(ROUNDING.into(), Value::Object(rounding));
+    }
+    let counted = |sensitive: bool| {
+        results
+            .iter()
+            .filter(|r| r[ROUNDING]["sensitive"] == Value::from(sensitive))
+            .count()
+    };
+    let header = serde_json::json!({
+        "perturbations": perturbations()
+            .iter()
+            .map(|(p, up)| format!("{} {}", p.name(), if *up { "+1 ulp" } else { "-1 ulp" }))
+            .collect::<Vec<_>>(),
+        "sensitive_rows": counted(true),
+        "exact_rows": counted(false),
+        "rule": format!(
+            "a metric ({}) may move by {MARGIN} x its spread + {FLOOR_ULPS} ulp; other fields \
+             exactly; a sensitive row (a metric moved by more than {JUMP:e} or another field \
+             changed under a perturbation) is checked only on {}",
+            METRICS.join(", "),
+            ALWAYS_EXACT.join(", ")
+        ),
+    });
+    fixture
+        .as_object_mut()
+        .expect("a fixture is an object")
+        .insert(ROUNDING.into(), header);
+}
+
+/// Keys in the order they first appear in `text`: the order of `seeds.json`, which `Value`
+/// forgets.
+fn key_order(text: &str) -> Vec<String> {
+    let mut order: Vec<String> = Vec::new();
+    for line in text.lines() {
+        let line = line.trim_start();
+        if let Some(key) = line.strip_prefix('"').and_then(|l| l.split_once("\": ")) {
+            if !order.iter().any(|k| k == key.0) {
+                order.push(key.0.to_owned());
+            }
+        }
+    }
+    order.push(ROUNDING.to_owned());
+    order
+}
+
+/// `value` as `serde_json::to_string_pretty` writes it, object keys in `order` (others last).
+fn pretty(value: &Value, order: &[String], indent: usize, out: &mut String) {
+    let pad = |n: usize| "  ".repeat(n);
+    match value {
+        Value::Array(items) if !items.is_empty() => {
+            out.push_str("[\n");
+            for (i, item) in items.iter().enumerate() {
+                out.push_str(&pad(indent + 1));
+                pretty(item, order, indent + 1, out);
+                out.push_str(if i + 1 < items.len() { ",\n" } else { "\n" });
+            }
+            out.push_str(&pad(indent));
+            out.push(']');
+        }
+        Value::Object(map) if !map.is_empty() => {
+            let mut keys: Vec<&String> = map.keys().collect();
+            keys.sort_by_key(|k| order.iter().position(|o| o == *k).unwrap_or(order.len()));
+            out.push_str("{\n");
+            for (i, key) in keys.iter().enumerate() {
+                out.push_str(&format!(
+                    "{}{}: ",
+                    pad(indent + 1),
+                    Value::from(key.as_str())
+                ));
+                pretty(&map[*key], order, indent + 1, out);
+                out.push_str(if i + 1 < keys.len() { ",\n" } else { "\n" });
+            }
+            out.push_str(&pad(indent));
+            out.push('}');
+        }
+        other => out.push_str(&other.to_string()),
+    }
+}
+
+/// What a field of a row may do: `None` when it is not compared (a metric of a sensitive seed),
+/// `Some(0.0)` when it must be equal, else the absolute amount a metric may move.
+pub fn tolerance(row: &serde_json::Map<String, Value>, field: &str) -> Option<f64> {
+    let rounding = row.get(ROUNDING);
+    let sensitive = rounding.is_some_and(|r| r["sensitive"] == Value::Bool(true));
+    if sensitive && !ALWAYS_EXACT.contains(&field) {
+        return None;
+    }
+    let value = row.get(field).and_then(Value::as_f64);
+    match (METRICS.contains(&field), value) {
+        (true, Some(v)) => {
+            let spread = rounding
+                .and_then(|r| r["spread"].get(field))
+                .and_then(Value::as_f64)
+                .unwrap_or(0.0);
+            Some(MARGIN * spread + FLOOR_ULPS * f64::EPSILON * v.abs())
+        }
+        _ => Some(0.0),
+    }
 }
 
 /// Every difference between the stored fixtures and a recomputation.
@@ -136,6 +354,11 @@ pub struct Difference {
     pub metric: String,
     pub expected: String,
     pub got: String,
+    /// What the comparison allowed: `Some(0.0)` exact, `Some(t)` a move up to `t`; `None` for a
+    /// row or header field.
+    pub allowed: Option<f64>,
+    /// The seed is sensitive: only its [`ALWAYS_EXACT`] fields are compared.
+    pub sensitive: bool,
 }
 
 impl fmt::Display for Difference {
@@ -149,7 +372,17 @@ impl fmt::Display for Difference {
             self.metric,
             self.expected,
             self.got
-        )
+        )?;
+        let seed = if self.sensitive {
+            "sensitive seed"
+        } else {
+            "seed"
+        };
+        match self.allowed {
+            Some(t) if t > 0.0 => write!(f, " (allowed ±{t:.1e}, rounding spread)"),
+            Some(_) => write!(f, " (exact, {seed})"),
+            None => Ok(()),
+        }
     }
 }
 
@@ -158,22 +391,11 @@ pub fn listing(differences: &[Difference]) -> String {
     differences.iter().map(|d| format!("{d}\n")).collect()
 }
 
-/// Numbers agree to [`RELATIVE_TOLERANCE`]; everything else, `null` (a non-finite number in
+/// Numbers agree to within `tolerance`; everything else, `null` (a non-finite number in
 /// `seeds.json`) included, must be equal.
-fn agree(expected: &Value, got: &Value) -> bool {
-    match (expected, got) {
-        (Value::Number(a), Value::Number(b)) => match (a.as_f64(), b.as_f64()) {
-            (Some(a), Some(b)) => {
-                a == b || (a - b).abs() <= RELATIVE_TOLERANCE * a.abs().max(b.abs())
-            }
-            _ => a == b,
-        },
-        (Value::Array(a), Value::Array(b)) => {
-            a.len() == b.len() && a.iter().zip(b).all(|(a, b)| agree(a, b))
-        }
-        (Value::Object(a), Value::Object(b)) => {
-            a.len() == b.len() && a.iter().all(|(k, v)| b.get(k).is_some_and(|w| agree(v, w)))
-        }
+fn agree(expected: &Value, got: &Value, tolerance: f64) -> bool {
+    match (expected.as_f64(), got.as_f64()) {
+        (Some(a), Some(b)) => a == b || (a - b).abs() <= tolerance,
         _ => expected == got,
     }
 }
@@ -204,17 +426,24 @@ fn rows(file: &Value) -> Vec<(RowKey, &serde_json::Map<String, Value>)> {
 pub fn compare(cell: &str, expected: &Value, got: &Value) -> Vec<Difference> {
     let mut differences = Vec::new();
     let present = Value::from("present");
-    let mut differ =
-        |solver: Option<&str>, seed, metric: &str, e: Option<&Value>, g: Option<&Value>| {
-            differences.push(Difference {
-                cell: cell.to_owned(),
-                solver: solver.map(str::to_owned),
-                seed,
-                metric: metric.to_owned(),
-                expected: text(e),
-                got: text(g),
-            })
-        };
+    let mut differ = |solver: Option<&str>,
+                      seed,
+                      metric: &str,
+                      e: Option<&Value>,
+                      g: Option<&Value>,
+                      allowed: Option<f64>,
+                      sensitive: bool| {
+        differences.push(Difference {
+            cell: cell.to_owned(),
+            solver: solver.map(str::to_owned),
+            seed,
+            metric: metric.to_owned(),
+            expected: text(e),
+            got: text(g),
+            allowed,
+            sensitive,
+        })
+    };
     let empty = serde_json::Map::new();
     let (header_e, header_g) = (
         expected.as_object().unwrap_or(&empty),
@@ -222,31 +451,55 @@ pub fn compare(cell: &str, expected: &Value, got: &Value) -> Vec<Difference> {
     );
     let keys: std::collections::BTreeSet<&String> =
         header_e.keys().chain(header_g.keys()).collect();
-    for key in keys.into_iter().filter(|k| *k != "results") {
+    for key in keys
+        .into_iter()
+        .filter(|k| *k != "results" && *k != ROUNDING)
+    {
         let (e, g) = (header_e.get(key), header_g.get(key));
-        if !matches!((e, g), (Some(e), Some(g)) if agree(e, g)) {
-            differ(None, None, key, e, g);
+        if !matches!((e, g), (Some(e), Some(g)) if e == g) {
+            differ(None, None, key, e, g, None, false);
         }
     }
     let got_rows: BTreeMap<RowKey, _> = rows(got).into_iter().collect();
     let expected_rows = rows(expected);
     for ((solver, seed), row) in &expected_rows {
         let Some(other) = got_rows.get(&(solver.clone(), *seed)) else {
-            differ(Some(solver), Some(*seed), "(row)", Some(&present), None);
+            differ(
+                Some(solver),
+                Some(*seed),
+                "(row)",
+                Some(&present),
+                None,
+                None,
+                false,
+            );
             continue;
         };
+        let sensitive = row
+            .get(ROUNDING)
+            .is_some_and(|r| r["sensitive"] == Value::Bool(true));
         let fields: std::collections::BTreeSet<&String> = row.keys().chain(other.keys()).collect();
-        for field in fields {
+        for field in fields.into_iter().filter(|f| *f != ROUNDING) {
             let (e, g) = (row.get(field), other.get(field));
-            if !matches!((e, g), (Some(e), Some(g)) if agree(e, g)) {
-                differ(Some(solver), Some(*seed), field, e, g);
+            let allowed = tolerance(row, field);
+            let Some(t) = allowed else { continue };
+            if !matches!((e, g), (Some(e), Some(g)) if agree(e, g, t)) {
+                differ(Some(solver), Some(*seed), field, e, g, allowed, sensitive);
             }
         }
     }
     let expected_keys: std::collections::BTreeSet<&RowKey> =
         expected_rows.iter().map(|(k, _)| k).collect();
     for (solver, seed) in got_rows.keys().filter(|k| !expected_keys.contains(k)) {
-        differ(Some(solver), Some(*seed), "(row)", None, Some(&present));
+        differ(
+            Some(solver),
+            Some(*seed),
+            "(row)",
+            None,
+            Some(&present),
+            None,
+            false,
+        );
     }
     differences
 }
@@ -265,11 +518,19 @@ mod tests {
         })
     }
 
+    fn with_rounding(mut file: Value, sensitive: bool, spread: f64) -> Value {
+        for row in file["results"].as_array_mut().unwrap() {
+            row[ROUNDING] = json!({"sensitive": sensitive, "spread": {"theta_trace": spread}});
+        }
+        file
+    }
+
     #[test]
-    fn comparison_allows_1e_9_relative_and_names_what_moved() {
-        let expected = file(json!(0.5), 2);
-        assert!(compare("cell", &expected, &file(json!(0.5 * (1.0 + 1e-12)), 2)).is_empty());
-        let moved = compare("cell", &expected, &file(json!(0.5 * (1.0 + 1e-8)), 2));
+    fn comparison_allows_the_margin_times_the_spread_and_names_what_moved() {
+        let expected = with_rounding(file(json!(0.5), 2), false, 1e-10);
+        let allowed = MARGIN * 1e-10 + FLOOR_ULPS * f64::EPSILON * 0.5;
+        assert!(compare("cell", &expected, &file(json!(0.5 + 0.9 * allowed), 2)).is_empty());
+        let moved = compare("cell", &expected, &file(json!(0.5 + 1.1 * allowed), 2));
         assert_eq!(moved.len(), 2);
         assert_eq!(moved[0].metric, "theta_trace");
         assert_eq!(moved[1].seed, Some(1));
@@ -278,6 +539,67 @@ mod tests {
                 .to_string()
                 .starts_with("cell · bilqr · seed 0 · theta_trace: expected 0.5, got")
         );
+        assert!(
+            moved[0]
+                .to_string()
+                .ends_with("(allowed ±1.6e-9, rounding spread)")
+        );
+    }
+
+    #[test]
+    fn a_value_without_spread_may_only_change_its_last_bits() {
+        let expected = file(json!(0.5), 1);
+        assert!(compare("cell", &expected, &file(json!(0.5f64.next_up()), 1)).is_empty());
+        assert_eq!(
+            compare("cell", &expected, &file(json!(0.5 + 1e-12), 1)).len(),
+            1
+        );
+    }
+
+    #[test]
+    fn a_sensitive_seed_checks_its_status_exactly_and_not_its_metrics() {
+        let expected = with_rounding(file(json!(0.5), 1), true, 1e-10);
+        assert!(compare("cell", &expected, &file(json!(0.7), 1)).is_empty());
+        let mut failed = file(json!(0.5), 1);
+        failed["results"][0]["status"] = json!("failed");
+        let moved = compare("cell", &expected, &failed);
+        assert_eq!(moved.len(), 1);
+        assert!(moved[0].to_string().ends_with("(exact, sensitive seed)"));
+    }
+
+    #[test]
+    fn annotating_marks_a_jump_sensitive_and_keeps_the_widest_move_as_spread() {
+        let mut fixture = file(json!(0.5), 1);
+        annotate(
+            &mut fixture,
+            &[file(json!(0.5 + 1e-15), 1), file(json!(0.5 - 3e-15), 1)],
+        );
+        let rounding = &fixture["results"][0][ROUNDING];
+        assert_eq!(rounding["sensitive"], json!(false));
+        let spread = rounding["spread"]["theta_trace"].as_f64().unwrap();
+        assert!((spread - 3e-15).abs() < 1e-16, "{spread}");
+        let mut jumped = file(json!(0.5), 1);
+        annotate(&mut jumped, &[file(json!(0.6), 1)]);
+        assert_eq!(jumped["results"][0][ROUNDING]["sensitive"], json!(true));
+        let mut branched = file(json!(0.5), 1);
+        let mut failed = file(json!(0.5), 1);
+        failed["results"][0]["status"] = json!("failed");
+        annotate(&mut branched, &[failed]);
+        assert_eq!(branched["results"][0][ROUNDING]["sensitive"], json!(true));
+        assert_eq!(branched[ROUNDING]["sensitive_rows"], json!(1));
+    }
+
+    #[test]
+    fn written_fixtures_keep_the_key_order_of_seeds_json() {
+        let text = "{\n  \"b\": 1,\n  \"a\": [\n    {\n      \"z\": null,\n      \"y\": 0.25\n    }\n  ]\n}";
+        let mut out = String::new();
+        pretty(
+            &serde_json::from_str(text).unwrap(),
+            &key_order(text),
+            0,
+            &mut out,
+        );
+        assert_eq!(out, text);
     }
 
     #[test]

@@ -1,6 +1,10 @@
-//! Golden fixtures (issue 6): every cell's seeds 0..8 agree with `fixtures/` to 1e-9 relative,
-//! and the comparison has teeth: a looser BiLQR tolerance is reported, seed by seed.
-//! Regenerate after an intended change: `cargo run --release -p harness --bin miac -- fixtures --write`.
+//! Golden fixtures (issues 6, 25): every cell's seeds 0..8 agree with `fixtures/` to within what
+//! rounding can do to each value (its stored spread under one-ulp perturbations, with a margin),
+//! sensitive seeds on their status, failure and divergence only; and the comparison has teeth: a
+//! looser BiLQR tolerance is reported, seed by seed. Built with `--features perturb`, both tests
+//! run with every perturbation point moved one ulp up at once, a combination the stored spreads
+//! did not measure. Regenerate after an intended change:
+//! `cargo run -p harness --features perturb --bin miac -- fixtures --write`.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -16,15 +20,22 @@ fn fixtures() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures")
 }
 
+/// With the feature `perturb`, the rest of the process runs one ulp off at every point.
+fn perturb_if_enabled() {
+    #[cfg(feature = "perturb")]
+    domains::perturb::set(&domains::perturb::POINTS, true);
+}
+
 #[test]
 fn every_cell_matches_its_golden_fixture() {
+    perturb_if_enabled();
     let started = Instant::now();
     let differences = check_all(&experiments(), &fixtures(), &Registry::builtin())
         .unwrap_or_else(|e| panic!("{e}"));
     assert!(
         differences.is_empty(),
         "{} fixture values moved (cell · solver · seed · metric); if intended, run \
-         `cargo run --release -p harness --bin miac -- fixtures --write`:\n{}",
+         `cargo run -p harness --features perturb --bin miac -- fixtures --write`:\n{}",
         differences.len(),
         listing(&differences)
     );
@@ -36,6 +47,7 @@ fn every_cell_matches_its_golden_fixture() {
 
 #[test]
 fn a_looser_bilqr_tolerance_moves_the_fixtures() {
+    perturb_if_enabled();
     let registry = Registry::builtin();
     let name = "table1-cartpole-full";
     let text = std::fs::read_to_string(experiments().join("table1/cartpole-full.toml")).unwrap()

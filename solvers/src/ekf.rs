@@ -148,6 +148,10 @@ impl CovarianceStep {
             view(&self.nn),
             view(&self.a).transpose(),
         );
+        domains::perturb::ulp_all(
+            domains::perturb::Point::PredictedCovariance,
+            self.predicted_cov.as_mut_slice(),
+        );
     }
 
     /// Gain and Joseph-form posterior covariance with `C` at the predicted mean.

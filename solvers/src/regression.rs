@@ -221,6 +221,10 @@ impl Estimator for Regression {
         self.information
             .gemm_tr(1.0, &w.innovation_regressor, &w.solved_regressor, 1.0);
         symmetrise(&mut self.information);
+        domains::perturb::ulp_all(
+            domains::perturb::Point::RegressionInformation,
+            self.information.as_mut_slice(),
+        );
         self.information_mean
             .gemv_tr(1.0, &w.innovation_regressor, &w.solved_target, 1.0);
         // The new observation's error given the residuals so far, for the next step:

@@ -1,0 +1,79 @@
+//! One-unit-in-the-last-place perturbations at named points of the computation, for the golden
+//! fixtures' rounding spreads (docs/design.md, "Golden fixtures"). With the cargo feature
+//! `perturb` a process-wide setting chooses the points; without it [`ulp`] is the identity.
+
+/// A place where a value may be moved by one ulp.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Point {
+    /// Every state a plant's `step` returns.
+    PlantStep = 1,
+    /// The EKF's predicted covariance `Σp`.
+    PredictedCovariance = 2,
+    /// The regression estimator's accumulated information matrix.
+    RegressionInformation = 4,
+}
+
+impl Point {
+    /// The name a fixture file gives the point.
+    pub fn name(self) -> &'static str {
+        match self {
+            Point::PlantStep => "plant step",
+            Point::PredictedCovariance => "EKF predicted covariance",
+            Point::RegressionInformation => "regression information",
+        }
+    }
+}
+
+/// Every point, in the order of their bits.
+pub const POINTS: [Point; 3] = [
+    Point::PlantStep,
+    Point::PredictedCovariance,
+    Point::RegressionInformation,
+];
+
+#[cfg(feature = "perturb")]
+mod active {
+    use super::Point;
+    use std::sync::atomic::{AtomicI32, Ordering};
+
+    /// Bits of the active points times the sign of the perturbation; 0 is off.
+    static SETTING: AtomicI32 = AtomicI32::new(0);
+
+    /// Moves every non-zero value one ulp up (`up`) or down at `points` from now on; `&[]` turns
+    /// it off.
+    pub fn set(points: &[Point], up: bool) {
+        let bits: i32 = points.iter().map(|&p| p as i32).sum();
+        SETTING.store(if up { bits } else { -bits }, Ordering::Relaxed);
+    }
+
+    /// `x` moved by one ulp when `point` is active.
+    #[inline]
+    pub fn ulp(point: Point, x: f64) -> f64 {
+        let setting = SETTING.load(Ordering::Relaxed);
+        if setting.abs() & point as i32 == 0 || x == 0.0 {
+            x
+        } else if setting > 0 {
+            x.next_up()
+        } else {
+            x.next_down()
+        }
+    }
+}
+
+#[cfg(feature = "perturb")]
+pub use active::{set, ulp};
+
+/// The identity: the crate is built without the feature `perturb`.
+#[cfg(not(feature = "perturb"))]
+#[inline(always)]
+pub fn ulp(_point: Point, x: f64) -> f64 {
+    x
+}
+
+/// [`ulp`] on every element of `xs`.
+#[inline(always)]
+pub fn ulp_all(point: Point, xs: &mut [f64]) {
+    if cfg!(feature = "perturb") {
+        xs.iter_mut().for_each(|x| *x = ulp(point, *x));
+    }
+}
