@@ -21,9 +21,11 @@ pub struct SettingsError {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct BilqrSettings {
+    /// `N`, the number of steps planned ahead. Default 10.
     pub horizon: usize,
     /// Converged when an accepted step changes no input by more than this.
     pub tolerance: f64,
+    /// Iterations a plan may take before it stops with `MaxIterations`. Default 100.
     pub max_iterations: usize,
     /// Smallest Levenberg term μ of `Q_aa + μI` once raised; lowered below it, μ switches off.
     /// Default 1e-6.
@@ -140,6 +142,7 @@ fn check_number(
 }
 
 impl BilqrSettings {
+    /// Checks every field against its range; the error names the first one outside it.
     pub fn validate(&self) -> Result<(), SettingsError> {
         check_count("bilqr.horizon", self.horizon, 1000)?;
         check_count("bilqr.max_iterations", self.max_iterations, 1000)?;

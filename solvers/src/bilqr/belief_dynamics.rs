@@ -22,6 +22,7 @@ pub struct VechLayout {
 }
 
 impl VechLayout {
+    /// The layout of `vech(Σ)` for an `n×n` Σ: `n(n+1)/2` entries.
     pub fn new(n: usize) -> Self {
         let pairs = (0..n).flat_map(|j| (0..=j).map(move |i| (i, j))).collect();
         Self { n, pairs }
@@ -37,6 +38,7 @@ impl VechLayout {
         &self.pairs
     }
 
+    /// Writes the upper triangle of `cov` into `out`, column by column.
     pub fn pack(&self, cov: &DMatrix<f64>, out: &mut [f64]) {
         debug_assert_eq!(cov.nrows(), self.n);
         let entries = cov.as_slice();
@@ -56,6 +58,7 @@ impl VechLayout {
         })
     }
 
+    /// Writes the symmetric matrix that `vech` holds into `cov`.
     pub fn unpack(&self, vech: &[f64], cov: &mut DMatrix<f64>) {
         debug_assert_eq!(cov.nrows(), self.n);
         for (v, (i, j)) in vech.iter().zip(&self.pairs) {
@@ -75,6 +78,7 @@ pub struct BeliefStep {
 }
 
 impl BeliefStep {
+    /// The buffers of one belief step of `plant`, sized once.
     pub fn new(plant: &dyn Plant) -> Self {
         let n = plant.spec().dims.n();
         Self {
@@ -113,6 +117,7 @@ pub struct BeliefDynamics {
 }
 
 impl BeliefDynamics {
+    /// The belief dynamics `b' = F(b, a)` of `plant`, with their work buffers.
     pub fn new(plant: &dyn Plant) -> Self {
         let d = plant.spec().dims;
         let n = d.n();
@@ -136,6 +141,7 @@ impl BeliefDynamics {
         }
     }
 
+    /// How `vech(Σ)` is laid out in the belief vector.
     pub fn layout(&self) -> &VechLayout {
         &self.layout
     }
@@ -145,10 +151,12 @@ impl BeliefDynamics {
         self.n + self.layout.len()
     }
 
+    /// `n = nx + nθ`, the size of the joint state.
     pub fn n(&self) -> usize {
         self.n
     }
 
+    /// `nx`, the size of the plant state.
     pub fn nx(&self) -> usize {
         self.nx
     }

@@ -153,6 +153,7 @@ struct Workspace {
 }
 
 impl Bilqr {
+    /// A planner for `plant` under `cost`, every buffer sized once for the horizon.
     pub fn new(plant: Arc<dyn Plant>, cost: Cost, settings: BilqrSettings) -> Self {
         let spec = plant.spec();
         let (d, horizon) = (spec.dims, settings.horizon);
