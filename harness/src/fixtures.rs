@@ -246,7 +246,8 @@ pub fn annotate(fixture: &mut Value, runs: &[Value]) {
 }
 
 /// Keys in the order they first appear in `text`: the order of `seeds.json`, which `Value`
-/// forgets.
+/// forgets. Only writing fixtures needs it, and writing needs the `perturb` feature.
+#[cfg(any(feature = "perturb", test))]
 fn key_order(text: &str) -> Vec<String> {
     let mut order: Vec<String> = Vec::new();
     for line in text.lines() {
@@ -262,6 +263,7 @@ fn key_order(text: &str) -> Vec<String> {
 }
 
 /// `value` as `serde_json::to_string_pretty` writes it, object keys in `order` (others last).
+#[cfg(any(feature = "perturb", test))]
 fn pretty(value: &Value, order: &[String], indent: usize, out: &mut String) {
     let pad = |n: usize| "  ".repeat(n);
     match value {
