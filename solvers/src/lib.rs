@@ -25,4 +25,4 @@ pub use mpc::{Mpc, MpcError};
 pub use planner::{Plan, PlanError, PlanReport, Planner, PredictedHorizon, Termination};
 pub use random::RandomPlanner;
 pub use regression::{NotApplicable, Regression};
-pub use settings::{BilqrSettings, MpcSettings, SettingsError};
+pub use settings::{BilqrModel, BilqrSettings, MpcSettings, SettingsError};

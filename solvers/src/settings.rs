@@ -16,6 +16,29 @@ pub struct SettingsError {
     pub allowed: &'static str,
 }
 
+/// The backward pass's model of the belief dynamics `F` (docs/design.md, "Backward pass").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum BilqrModel {
+    /// Gauss–Newton under the quadratic measure, adaptive under trace and logdet: the choices
+    /// that measured as few iterations a plan as any, or fewer, without identifying worse in any
+    /// Table I cell (docs/results.md, "Uncertainty measures").
+    #[default]
+    Auto,
+    /// `F` to first order: `Q_bb = ℓ_bb + Ãᵀ V_bb Ã`, `Q_ab = B̃ᵀ V_bb Ã`, `Q_aa = ℓ_aa + B̃ᵀ V_bb B̃`.
+    GaussNewton,
+    /// Gauss–Newton plus `F`'s second derivatives contracted with the next node's `V_b` in every
+    /// pair of `(b, a)`, as far as the plant's derivatives reach (its Hessians); a node whose
+    /// `Q_aa` is then indefinite has its negative curvature mirrored instead of failing. Local:
+    /// where the cost is concave in the inputs with a small gradient it can settle there
+    /// (docs/design.md, "Trace and logdet").
+    Ddp,
+    /// Gauss–Newton until a step is accepted only below `short_step` or the line search fails,
+    /// then DDP, for that plan and every later one of the planner: once Gauss–Newton's model has
+    /// misjudged the cost.
+    Adaptive,
+}
+
 /// BiLQR (docs/spec.md §4): receding-horizon iLQR on the belief. The fields from `mu_min` on
 /// tune the optimiser's regularisation and line search (docs/design.md, "Line search").
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -23,6 +46,8 @@ pub struct SettingsError {
 pub struct BilqrSettings {
     /// `N`, the number of steps planned ahead. Default 10.
     pub horizon: usize,
+    /// The backward pass's model of `F`. Default `auto`.
+    pub model: BilqrModel,
     /// Converged when an accepted step changes no input by more than this.
     pub tolerance: f64,
     /// Iterations a plan may take before it stops with `MaxIterations`. Default 100.
@@ -61,6 +86,7 @@ impl Default for BilqrSettings {
     fn default() -> Self {
         Self {
             horizon: 10,
+            model: BilqrModel::Auto,
             tolerance: 1e-3,
             max_iterations: 100,
             mu_min: 1e-6,

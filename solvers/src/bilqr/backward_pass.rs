@@ -1,6 +1,7 @@
 //! BiLQR's backward pass, node by node from the end as in crocoddyl's `SolverDDP`: the
-//! Q-function of the Gauss–Newton model, the box-constrained gains, and the value function those
-//! gains leave (Tassa et al. 2012, eq. 11; Tassa, Mansard & Todorov 2014 for the box).
+//! Q-function of the Gauss–Newton model, plus `F`'s second derivatives under DDP
+//! (`curvature.rs`), the box-constrained gains, and the value function those gains leave (Tassa
+//! et al. 2012, eq. 11; Tassa, Mansard & Todorov 2014 for the box).
 
 use faer::linalg::matmul::triangular::BlockStructure::{Rectangular, TriangularUpper};
 use nalgebra::DMatrix;
@@ -55,7 +56,8 @@ impl Bilqr {
     }
 
     /// `Q_b = ℓ_b + Ãᵀ V_b`, `Q_a = ℓ_a + B̃ᵀ V_b`, `Q_bb = ℓ_bb + Ãᵀ V_bb Ã`,
-    /// `Q_ab = B̃ᵀ V_bb Ã`, `Q_aa = ℓ_aa + B̃ᵀ V_bb B̃` at node `t`, with `V` of node `t + 1`.
+    /// `Q_ab = B̃ᵀ V_bb Ã`, `Q_aa = ℓ_aa + B̃ᵀ V_bb B̃` at node `t`, with `V` of node `t + 1`;
+    /// while `F`'s second derivatives are in use, plus `V_b · ∂²F` in each pair.
     fn compute_q_function(&mut self, t: usize) {
         let model = &self.linearisation;
         let (a_t, b_t, l) = (&model.a_tilde[t], &model.b_tilde[t], &model.cost[t]);
@@ -82,11 +84,28 @@ impl Bilqr {
         for i in 0..q.q_aa.nrows() {
             q.q_aa[(i, i)] += l.l_aa[i];
         }
+        if let (Some(curvature), true) = (
+            &mut self.linearisation.curvature,
+            self.linearisation.second_order,
+        ) {
+            curvature.add_to_q(
+                t,
+                self.problem.dynamics.layout(),
+                &v.v_b,
+                &mut q.q_bb,
+                &mut q.q_ab,
+                &mut q.q_aa,
+            );
+        }
         crate::ekf::symmetrise(&mut q.q_aa);
     }
 
     /// `k_t = argmin ½ kᵀ(Q_aa + μI)k + Q_aᵀk` over `lower ≤ ā_t + k ≤ upper`, from the last
     /// iteration's `k_t`; `K_t = −(Q_aa + μI)_ff⁻¹ Q_ab,f` on the free inputs, zero on the others.
+    /// While `F`'s second derivatives are in use `Q_aa` may be indefinite: a node whose
+    /// `Q_aa + μI` has its smallest eigenvalue `λ` below `mu_min` takes
+    /// `Q_aa + (μ + 2 max(−λ, 0) + mu_min) I` instead, its most negative curvature mirrored. Under
+    /// Gauss–Newton `Q_aa` is positive semidefinite, and only rounding makes it fail.
     fn compute_gains(&mut self, t: usize, mu: f64) -> Result<(), NotPositiveDefinite> {
         let (q, w) = (&self.q, &mut self.workspace);
         w.q_aa_reg.copy_from(&q.q_aa);
@@ -98,6 +117,18 @@ impl Bilqr {
         w.lower -= action;
         w.upper.copy_from(&bounds.upper);
         w.upper -= action;
+        if self.linearisation.second_order {
+            // Mirrored before the box QP sees it: a failed factorisation allocates.
+            w.eigen_scratch.copy_from(&w.q_aa_reg);
+            let lambda = smallest_eigenvalue(&mut w.eigen_scratch);
+            let floor = self.settings.mu_min;
+            if lambda < floor {
+                let shift = 2.0 * (-lambda).max(0.0) + floor;
+                for i in 0..w.q_aa_reg.nrows() {
+                    w.q_aa_reg[(i, i)] += shift;
+                }
+            }
+        }
         let k = &mut self.gains.feedforward[t];
         w.box_qp.solve(&w.q_aa_reg, &q.q_a, &w.lower, &w.upper, k)?;
         w.box_qp.feedback(&q.q_ab, &mut self.gains.feedback[t]);
@@ -123,6 +154,49 @@ impl Bilqr {
         terms
     }
 }
+
+/// The smallest eigenvalue of a small symmetric matrix by cyclic Jacobi rotations, which leave
+/// `m` diagonal up to rounding.
+fn smallest_eigenvalue(m: &mut DMatrix<f64>) -> f64 {
+    let n = m.nrows();
+    for _ in 0..JACOBI_SWEEPS {
+        let (mut off, mut diagonal) = (0.0, 0.0);
+        for j in 0..n {
+            diagonal += m[(j, j)] * m[(j, j)];
+            for i in 0..j {
+                off += m[(i, j)] * m[(i, j)];
+            }
+        }
+        if off <= f64::EPSILON * f64::EPSILON * diagonal {
+            break;
+        }
+        for p in 0..n {
+            for q in p + 1..n {
+                if m[(p, q)] == 0.0 {
+                    continue;
+                }
+                // The rotation that zeroes m_pq (Golub & Van Loan, Algorithm 8.5.1).
+                let theta = (m[(q, q)] - m[(p, p)]) / (2.0 * m[(p, q)]);
+                let tangent = theta.signum() / (theta.abs() + theta.hypot(1.0));
+                let (c, s) = (1.0 / tangent.hypot(1.0), tangent / tangent.hypot(1.0));
+                for k in 0..n {
+                    let (mkp, mkq) = (m[(k, p)], m[(k, q)]);
+                    m[(k, p)] = c * mkp - s * mkq;
+                    m[(k, q)] = s * mkp + c * mkq;
+                }
+                for k in 0..n {
+                    let (mpk, mqk) = (m[(p, k)], m[(q, k)]);
+                    m[(p, k)] = c * mpk - s * mqk;
+                    m[(q, k)] = s * mpk + c * mqk;
+                }
+            }
+        }
+    }
+    (0..n).map(|i| m[(i, i)]).fold(f64::INFINITY, f64::min)
+}
+
+/// Enough sweeps for the few inputs of a plant: Jacobi converges quadratically.
+const JACOBI_SWEEPS: usize = 30;
 
 /// Blocks of 16 or fewer covariance entries (m = n(n+1)/2, so n ≤ 5) are multiplied whole:
 /// faer's triangular product copies blocks of 16 aside, and the two extra calls of the blocked
@@ -227,6 +301,31 @@ impl LowRankUpdate {
                 out[j * nb + i] = v;
                 out[i * nb + j] = v;
             }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use nalgebra::DMatrix;
+
+    use super::smallest_eigenvalue;
+
+    #[test]
+    fn smallest_eigenvalue_matches_nalgebra_on_small_symmetric_matrices() {
+        let cases = [
+            DMatrix::from_row_slice(1, 1, &[-3.5]),
+            DMatrix::from_row_slice(2, 2, &[1e-4, 2e-3, 2e-3, -5e-4]),
+            DMatrix::from_row_slice(2, 2, &[2.0, 0.0, 0.0, 3.0]),
+            DMatrix::from_row_slice(3, 3, &[4.0, 1.0, -2.0, 1.0, 0.5, 0.3, -2.0, 0.3, -1.0]),
+        ];
+        for m in cases {
+            let expected = m.clone().symmetric_eigen().eigenvalues.min();
+            let got = smallest_eigenvalue(&mut m.clone());
+            assert!(
+                (got - expected).abs() <= 1e-12 * m.amax(),
+                "{m}: {got} vs {expected}"
+            );
         }
     }
 }

@@ -87,6 +87,16 @@ impl BeliefStep {
         }
     }
 
+    /// The EKF step's matrices (`A`, `C`, `Σp`, `L`, …).
+    pub(super) fn ekf(&self) -> &CovarianceStep {
+        &self.ekf
+    }
+
+    /// `Σ` of the belief the step started from.
+    pub(super) fn cov(&self) -> &DMatrix<f64> {
+        &self.cov
+    }
+
     /// `G = (I − K C) A`: at fixed mean and input, the step maps `Σ` to `G Σ Gᵀ` plus a constant.
     pub fn covariance_map(&self, g: &mut DMatrix<f64>) {
         set_product(g, 1.0, view(&self.ekf.gain_complement), view(&self.ekf.a));
@@ -159,6 +169,12 @@ impl BeliefDynamics {
     /// `nx`, the size of the plant state.
     pub fn nx(&self) -> usize {
         self.nx
+    }
+
+    /// The Hessians of `f` (one nz×nz matrix per state) at the `(μ, a)` of the last
+    /// [`Self::linearize`].
+    pub(super) fn dynamics_hessians(&self) -> &[DMatrix<f64>] {
+        &self.dynamics_hessians
     }
 
     /// `next = F(b, a)`, the EKF step kept in `transition`.

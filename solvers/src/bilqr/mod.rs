@@ -1,17 +1,20 @@
 //! BiLQR (Platt et al. 2010, adapted as in the paper's Algorithm 1): receding-horizon iLQR on the
-//! belief dynamics `b' = F(b, a)`. Unlike the reference: exact Jacobians of `F`, a Levenberg
-//! regularised backward pass gated by Cholesky, box-constrained inputs by projected Newton, a
-//! line search that accepts only a real decrease and also tries the step its measured curvature
-//! suggests, warm starts from the previous step's shifted plan, and a typed termination reason.
-//! Iterations do not allocate.
+//! belief dynamics `b' = F(b, a)`. Unlike the reference: exact Jacobians of `F`; a Levenberg
+//! regularised backward pass gated by Cholesky, Gauss–Newton, with `F`'s second derivatives
+//! (DDP), or the first until it misjudges a step and the second after (adaptive); box-constrained
+//! inputs by projected Newton; a line search that accepts only a real decrease and also tries the
+//! step its measured curvature suggests; warm starts from the previous step's shifted plan; and a
+//! typed termination reason. Iterations do not allocate.
 //!
-//! One iteration: linearise the nominal (`linearise_nominal`), the backward pass
-//! (`backward_pass.rs`: per node the Q-function, the gains, the value function), the line search
-//! (`line_search.rs`); the Levenberg term rises on a failure of either.
+//! One iteration: linearise the nominal (`linearise_nominal`, with `curvature.rs`'s per-node
+//! terms under DDP), the backward pass (`backward_pass.rs`: per node the Q-function, the gains,
+//! the value function), the line search (`line_search.rs`); the Levenberg term rises on a
+//! failure of either.
 
 mod backward_pass;
 mod belief_dynamics;
 mod covariance_map;
+mod curvature;
 mod line_search;
 mod objective;
 
@@ -25,11 +28,12 @@ pub use belief_dynamics::{BeliefDynamics, BeliefStep, VechLayout};
 
 use crate::box_qp::BoxQp;
 use crate::{
-    Belief, BilqrSettings, Cost, Plan, PlanError, PlanReport, Planner, PredictedHorizon,
-    Termination,
+    Belief, BilqrModel, BilqrSettings, Cost, Plan, PlanError, PlanReport, Planner,
+    PredictedHorizon, Termination, UncertaintyMeasure,
 };
 use backward_pass::LowRankUpdate;
 use covariance_map::CovarianceMapProduct;
+use curvature::BeliefCurvature;
 use objective::{Derivatives, Objective};
 
 /// The iLQR state of one planner, every buffer sized once.
@@ -94,6 +98,13 @@ struct Linearisation {
     b_tilde: Vec<DMatrix<f64>>,
     /// `ℓ_b, ℓ_bb, ℓ_a, ℓ_aa` of each stage, then `ℓ_b, ℓ_bb` of the terminal cost.
     cost: Vec<Derivatives>,
+    /// The model of `F`, `auto` resolved for the cost's measure.
+    model: BilqrModel,
+    /// What `F`'s second derivatives at each node need, if the model may use them.
+    curvature: Option<BeliefCurvature>,
+    /// Whether the backward pass adds them now (DDP) or not (Gauss–Newton); under the adaptive
+    /// model false until Gauss–Newton first misjudges a step, then true for good.
+    second_order: bool,
 }
 
 /// `V(δb) ≈ V_bᵀ δb + ½ δbᵀ V_bb δb` of the node the backward pass has reached.
@@ -102,7 +113,8 @@ struct ValueFunction {
     v_bb: DMatrix<f64>,
 }
 
-/// `Q(δb, δa)` of one node to second order in `(δb, δa)`, Gauss–Newton in `F`.
+/// `Q(δb, δa)` of one node to second order in `(δb, δa)`, `F` to first order (Gauss–Newton) or
+/// second (DDP).
 struct QFunction {
     q_b: DVector<f64>,
     q_a: DVector<f64>,
@@ -139,6 +151,8 @@ struct Workspace {
     covariance_map: CovarianceMapProduct,
     /// `Q_aa + μI`.
     q_aa_reg: DMatrix<f64>,
+    /// A copy of `Q_aa + μI` rotated to its eigenvalues.
+    eigen_scratch: DMatrix<f64>,
     /// The box of `δa`: the bounds less the nominal input.
     lower: DVector<f64>,
     upper: DVector<f64>,
@@ -160,6 +174,7 @@ impl Bilqr {
         let dynamics = BeliefDynamics::new(plant.as_ref());
         let (nb, na) = (dynamics.belief_len(), d.na);
         let trajectory = || Trajectory::new(plant.as_ref(), horizon, nb, na);
+        let model = model_of(settings.model, cost.measure);
         Self {
             trajectories: Trajectories {
                 nominal: trajectory(),
@@ -171,6 +186,10 @@ impl Bilqr {
                 a_tilde: vec![DMatrix::zeros(nb, nb); horizon],
                 b_tilde: vec![DMatrix::zeros(nb, na); horizon],
                 cost: (0..=horizon).map(|_| Derivatives::new(nb, na)).collect(),
+                model,
+                curvature: (model != BilqrModel::GaussNewton)
+                    .then(|| BeliefCurvature::new(d.n(), d.nx, na, d.ny, horizon)),
+                second_order: model == BilqrModel::Ddp,
             },
             value: ValueFunction {
                 v_b: DVector::zeros(nb),
@@ -192,6 +211,7 @@ impl Bilqr {
                 vb: DMatrix::zeros(nb, na),
                 covariance_map: CovarianceMapProduct::new(d.n()),
                 q_aa_reg: DMatrix::zeros(na, na),
+                eigen_scratch: DMatrix::zeros(na, na),
                 lower: DVector::zeros(na),
                 upper: DVector::zeros(na),
                 box_qp: BoxQp::new(na, nb),
@@ -268,6 +288,7 @@ impl Bilqr {
                     self.cost_history.push(self.trajectories.nominal.cost);
                     if step.alpha < self.settings.short_step {
                         levenberg.raise_at_most_to_cap();
+                        self.take_second_order_if_adaptive();
                     } else {
                         levenberg.lower();
                     }
@@ -276,6 +297,11 @@ impl Bilqr {
                     }
                 }
                 None => {
+                    if self.take_second_order_if_adaptive() {
+                        // The same nominal again, now with F's second derivatives.
+                        linearised = false;
+                        continue;
+                    }
                     if !levenberg.raise() {
                         break Termination::LineSearchFailed;
                     }
@@ -283,6 +309,16 @@ impl Bilqr {
             }
         };
         Ok((termination, iterations))
+    }
+
+    /// Under the adaptive model, after Gauss–Newton misjudged a step: the backward pass takes
+    /// `F`'s second derivatives from the next linearisation on, in this plan and the later ones.
+    /// True if it did not before.
+    fn take_second_order_if_adaptive(&mut self) -> bool {
+        let model = &mut self.linearisation;
+        let switches = model.model == BilqrModel::Adaptive && !model.second_order;
+        model.second_order |= switches;
+        switches
     }
 
     /// Shifts the previous plan by one step (or starts from zero inputs), then rolls it out;
@@ -347,7 +383,8 @@ impl Bilqr {
         cost.is_finite()
     }
 
-    /// `Ã_t`, `B̃_t` and the cost's derivatives along the nominal.
+    /// `Ã_t`, `B̃_t`, the cost's derivatives and, under DDP, the terms of `F`'s second
+    /// derivatives along the nominal.
     fn linearise_nominal(&mut self) {
         let Problem {
             plant,
@@ -368,6 +405,9 @@ impl Bilqr {
                 &mut model.b_tilde[step],
             );
             objective.stage_derivatives(belief, action, &mut model.cost[step]);
+            if let (Some(curvature), true) = (&mut model.curvature, model.second_order) {
+                curvature.prepare(step, &t.steps[step], dynamics.dynamics_hessians());
+            }
         }
         objective.terminal_derivatives(&t.beliefs[horizon], &mut model.cost[horizon]);
     }
@@ -391,6 +431,16 @@ impl Bilqr {
             means: beliefs.iter().map(|b| b.rows(0, n).into_owned()).collect(),
             theta_traces: beliefs.iter().map(theta_trace).collect(),
         }
+    }
+}
+
+/// The model `auto` stands for under `measure`: Gauss–Newton under the quadratic measure,
+/// adaptive under trace and logdet, which have no curvature of their own in `Σ`.
+fn model_of(model: BilqrModel, measure: UncertaintyMeasure) -> BilqrModel {
+    match (model, measure) {
+        (BilqrModel::Auto, UncertaintyMeasure::Quadratic) => BilqrModel::GaussNewton,
+        (BilqrModel::Auto, _) => BilqrModel::Adaptive,
+        (model, _) => model,
     }
 }
 

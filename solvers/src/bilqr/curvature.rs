@@ -1,0 +1,603 @@
+//! The second derivatives of the belief dynamics `F` contracted with the next node's value
+//! gradient, `φ = V_b · F(b, a)`: the terms `φ_bb`, `φ_ab`, `φ_aa` that DDP adds to the
+//! Q-function (Tassa, Erez & Todorov 2012, eq. 5) and that the Gauss–Newton model leaves out.
+//!
+//! With `M` the symmetric matrix of `V_b`'s covariance part (`tr(M dΣ) = V_Σ · vech(dΣ)`),
+//! `P = A Σ Aᵀ + W`, `U = Cᵀ S⁻¹ C` and `M̃ = Lᵀ M L`, the update `Σ' = P − P U P`-form has
+//! `dΣ' = L dP Lᵀ` and `d²Σ'[u, w] = L d²P Lᵀ − L (dP_u U dP_w + dP_w U dP_u) Lᵀ`. So for
+//! `z = [μ, a]` and `E` the change of `Σ` by a unit change of one `vech(Σ)` entry:
+//!
+//! - `φ_zkzl = v_μ · ∂²f̄/∂z_k∂z_l + 2 tr(M̃ A_k Σ A_lᵀ) − 2 tr(M̃ dP_k U dP_l)`,
+//! - `φ_zkE = 2 tr(D_k E)` with `D_k = Aᵀ (M̃ A_k − M̃ dP_k U A)`,
+//! - `φ_EE' = −2 tr(Ĝ E Ŭ E')` with `Ĝ = Aᵀ M̃ A`, `Ŭ = Aᵀ U A`,
+//!
+//! where `A_k = ∂A/∂z_k` comes from the plant's Hessians and `dP_k = A_k Σ Aᵀ + A Σ A_kᵀ`.
+//! Everything but `M` is known when the nominal is linearised, so each node keeps `L A_k Σ`,
+//! `L A_k`, `L dP_k`, `L dP_k U` and `L (A_k − dP_k U A)`, and the backward pass, with `G = L A`,
+//! forms `tr(M̃ A_k Σ A_lᵀ) = ⟨M (L A_k Σ), L A_l⟩`, `tr(M̃ dP_k U dP_l) = ⟨M (L dP_k U), L dP_l⟩`,
+//! `D_k = (Gᵀ M) L (A_k − dP_k U A)` and `Ĝ = (Gᵀ M) G`: `2 + 3 k` products of n×n matrices for
+//! the `k` entries of `z` that move `A`, written as loops because at these sizes a call to a
+//! blocked product costs more than its arithmetic. The
+//! plant's derivatives stop at second order, so two terms are absent: `∂²A/∂z²`, third
+//! derivatives of `f` (zero where `f` is at most quadratic, as on the aircraft, and in the
+//! cart-pole's input alone, whose force enters linearly), and the motion of `C` with the mean
+//! (zero for a linear observation, as on every catalogued plant).
+
+use nalgebra::{Cholesky, DMatrix, DVector, Dyn};
+
+use super::belief_dynamics::{BeliefStep, VechLayout};
+
+/// What one node's contraction needs that does not depend on `V_b`, prepared when the nominal
+/// is linearised; the per-`k` matrices are kept for `k` in `moving` only.
+struct NodeTerms {
+    /// `∂²f_i/∂z²` of each state row (nz×nz), copied from the plant.
+    hessians: Vec<DMatrix<f64>>,
+    /// The entries `k` of `z` that move `A` (`A_k ≠ 0`); the others add only `v_μ · ∂²f̄`.
+    moving: Vec<usize>,
+    /// `L A_k`.
+    la_k: Vec<DMatrix<f64>>,
+    /// `L A_k Σ`.
+    la_sigma_k: Vec<DMatrix<f64>>,
+    /// `L dP_k`.
+    l_dp_k: Vec<DMatrix<f64>>,
+    /// `L dP_k U`.
+    l_dp_u_k: Vec<DMatrix<f64>>,
+    /// `L (A_k − dP_k U A)`.
+    l_e_k: Vec<DMatrix<f64>>,
+    /// `G = L A`.
+    g: DMatrix<f64>,
+    /// `Ŭ = Aᵀ U A`.
+    u_hat: DMatrix<f64>,
+    /// Whether the terms were prepared (false if `S` did not factorise).
+    ready: bool,
+}
+
+/// The terms of every node of a horizon and the contraction's scratch, sized once.
+pub(super) struct BeliefCurvature {
+    nodes: Vec<NodeTerms>,
+    n: usize,
+    na: usize,
+    /// `S = C P Cᵀ + V`, factorised in place.
+    innovation: Option<Cholesky<f64, Dyn>>,
+    /// `C P`, then `S⁻¹ C`.
+    ny_n: DMatrix<f64>,
+    /// `U = Cᵀ S⁻¹ C`.
+    u: DMatrix<f64>,
+    /// `A_k`, zero below the state rows.
+    a_k: DMatrix<f64>,
+    /// n×n scratch.
+    x: DMatrix<f64>,
+    y: DMatrix<f64>,
+    /// `M`.
+    m: DMatrix<f64>,
+    /// `Gᵀ M`.
+    gt_m: DMatrix<f64>,
+    /// `M (L A_k Σ)` and `M (L dP_k U)`, for `k` in `moving`.
+    w_k: Vec<DMatrix<f64>>,
+    r_k: Vec<DMatrix<f64>>,
+    /// `φ_zz`, nz×nz, lower triangle.
+    phi_zz: DMatrix<f64>,
+}
+
+impl BeliefCurvature {
+    pub(super) fn new(n: usize, nx: usize, na: usize, ny: usize, horizon: usize) -> Self {
+        let nz = n + na;
+        let nn = || DMatrix::zeros(n, n);
+        let per_k = || vec![nn(); nz];
+        let node = || NodeTerms {
+            hessians: vec![DMatrix::zeros(nz, nz); nx],
+            moving: Vec::with_capacity(nz),
+            la_k: per_k(),
+            la_sigma_k: per_k(),
+            l_dp_k: per_k(),
+            l_dp_u_k: per_k(),
+            l_e_k: per_k(),
+            g: nn(),
+            u_hat: nn(),
+            ready: false,
+        };
+        Self {
+            nodes: (0..horizon).map(|_| node()).collect(),
+            n,
+            na,
+            innovation: Some(Cholesky::pack_dirty(DMatrix::zeros(ny, ny))),
+            ny_n: DMatrix::zeros(ny, n),
+            u: nn(),
+            a_k: nn(),
+            x: nn(),
+            y: nn(),
+            m: nn(),
+            gt_m: nn(),
+            w_k: per_k(),
+            r_k: per_k(),
+            phi_zz: DMatrix::zeros(nz, nz),
+        }
+    }
+
+    /// Prepares node `t` from its belief step and the plant's Hessians `∂²f_i/∂z²` at its
+    /// `(μ, a)`. A node whose `S` does not factorise (only rounding could do that after a
+    /// successful step) keeps the Gauss–Newton model.
+    pub(super) fn prepare(&mut self, t: usize, step: &BeliefStep, hessians: &[DMatrix<f64>]) {
+        let n = self.n;
+        let (ekf, cov) = (step.ekf(), step.cov());
+        let (a, l) = (&ekf.a, &ekf.gain_complement);
+        let node = &mut self.nodes[t];
+        node.ready = false;
+        let mut s = self
+            .innovation
+            .take()
+            .expect("restored after every use")
+            .unpack_dirty();
+        s.copy_from(&ekf.v);
+        multiply(&mut self.ny_n, &ekf.c, &ekf.predicted_cov);
+        for j in 0..s.ncols() {
+            for i in 0..s.nrows() {
+                s[(i, j)] += (0..n)
+                    .map(|p| self.ny_n[(i, p)] * ekf.c[(j, p)])
+                    .sum::<f64>();
+            }
+        }
+        let Some(chol) = Cholesky::new(s) else {
+            let ny = ekf.v.nrows();
+            self.innovation = Some(Cholesky::pack_dirty(DMatrix::zeros(ny, ny)));
+            return;
+        };
+        self.ny_n.copy_from(&ekf.c);
+        chol.solve_mut(&mut self.ny_n);
+        self.innovation = Some(chol);
+        multiply_tn(&mut self.u, &ekf.c, &self.ny_n);
+        multiply(&mut self.x, &self.u, a);
+        multiply_tn(&mut node.u_hat, a, &self.x);
+        multiply(&mut node.g, l, a);
+
+        for (copy, h) in node.hessians.iter_mut().zip(hessians) {
+            copy.copy_from(h);
+        }
+        node.moving.clear();
+        for k in 0..n + self.na {
+            let moves_a = node
+                .hessians
+                .iter()
+                .any(|h| hessian_column(h, k, n).iter().any(|v| *v != 0.0));
+            if !moves_a {
+                continue;
+            }
+            node.moving.push(k);
+            // Row i of A_k is column k of f_i's Hessian, over the joint state.
+            let a_k = self.a_k.as_mut_slice();
+            for (i, h) in node.hessians.iter().enumerate() {
+                for (j, v) in hessian_column(h, k, n).iter().enumerate() {
+                    a_k[j * n + i] = *v;
+                }
+            }
+            multiply(&mut node.la_k[k], l, &self.a_k);
+            multiply(&mut node.la_sigma_k[k], &node.la_k[k], cov);
+            // dP_k = X + Xᵀ with X = A_k Σ Aᵀ.
+            multiply(&mut self.x, &self.a_k, cov);
+            multiply_nt(&mut self.y, &self.x, a);
+            for j in 0..n {
+                for i in 0..j {
+                    let sum = self.y[(i, j)] + self.y[(j, i)];
+                    self.y[(i, j)] = sum;
+                    self.y[(j, i)] = sum;
+                }
+                self.y[(j, j)] *= 2.0;
+            }
+            multiply(&mut node.l_dp_k[k], l, &self.y);
+            multiply(&mut node.l_dp_u_k[k], &node.l_dp_k[k], &self.u);
+            multiply(&mut self.x, &node.l_dp_u_k[k], a);
+            node.l_e_k[k].copy_from(&node.la_k[k]);
+            node.l_e_k[k] -= &self.x;
+        }
+        node.ready = true;
+    }
+
+    /// Adds node `t`'s `φ_bb` to the upper triangle of `q_bb`, `φ_ab` to `q_ab` and `φ_aa` to
+    /// `q_aa`, contracted with `v_b` (the next node's `V_b`); nothing if the node is not ready.
+    pub(super) fn add_to_q(
+        &mut self,
+        t: usize,
+        layout: &VechLayout,
+        v_b: &DVector<f64>,
+        q_bb: &mut DMatrix<f64>,
+        q_ab: &mut DMatrix<f64>,
+        q_aa: &mut DMatrix<f64>,
+    ) {
+        let (n, na) = (self.n, self.na);
+        let node = &self.nodes[t];
+        if !node.ready {
+            return;
+        }
+        for (&(i, j), v) in layout.pairs().iter().zip(&v_b.as_slice()[n..]) {
+            let v = if i == j { *v } else { 0.5 * v };
+            self.m[(i, j)] = v;
+            self.m[(j, i)] = v;
+        }
+        multiply_tn(&mut self.gt_m, &node.g, &self.m);
+        for &k in &node.moving {
+            multiply(&mut self.w_k[k], &self.m, &node.la_sigma_k[k]);
+            multiply(&mut self.r_k[k], &self.m, &node.l_dp_u_k[k]);
+        }
+
+        // φ_zz: the mean's curvature everywhere, the covariance's where both entries move A.
+        let nz = n + na;
+        let v_mean = &v_b.as_slice()[..node.hessians.len()];
+        for l in 0..nz {
+            for k in l..nz {
+                self.phi_zz[(k, l)] = node
+                    .hessians
+                    .iter()
+                    .zip(v_mean)
+                    .map(|(h, v)| v * h[(k, l)])
+                    .sum();
+            }
+        }
+        for (position, &l) in node.moving.iter().enumerate() {
+            for &k in &node.moving[position..] {
+                self.phi_zz[(k, l)] += 2.0 * frobenius(&self.w_k[k], &node.la_k[l])
+                    - 2.0 * frobenius(&self.r_k[k], &node.l_dp_k[l]);
+            }
+        }
+        for l in 0..nz {
+            for k in l..nz {
+                let value = self.phi_zz[(k, l)];
+                if k < n {
+                    q_bb[(l, k)] += value;
+                } else if l < n {
+                    q_ab[(k - n, l)] += value;
+                } else {
+                    q_aa[(k - n, l - n)] += value;
+                    if k != l {
+                        q_aa[(l - n, k - n)] += value;
+                    }
+                }
+            }
+        }
+
+        // φ_zΣ: 2 tr(D_k E) with D_k = (Gᵀ M) L (A_k − dP_k U A).
+        for &k in &node.moving {
+            multiply(&mut self.x, &self.gt_m, &node.l_e_k[k]);
+            let d = self.x.as_slice();
+            for (p, &(i, j)) in layout.pairs().iter().enumerate() {
+                let value = if i == j {
+                    2.0 * d[i * n + i]
+                } else {
+                    2.0 * (d[j * n + i] + d[i * n + j])
+                };
+                if k < n {
+                    q_bb[(k, n + p)] += value;
+                } else {
+                    q_ab[(k - n, n + p)] += value;
+                }
+            }
+        }
+
+        // φ_ΣΣ = −2 tr(Ĝ E Ŭ E') over pairs of vech entries, upper triangle, Ĝ = (Gᵀ M) G.
+        multiply(&mut self.y, &self.gt_m, &node.g);
+        let (g, u) = (self.y.as_slice(), node.u_hat.as_slice());
+        let at = |m: &[f64], i: usize, j: usize| m[j * n + i];
+        let pairs = layout.pairs();
+        let nb = q_bb.nrows();
+        let q = q_bb.as_mut_slice();
+        for (column, &(r, s)) in pairs.iter().enumerate() {
+            let out = &mut q[(n + column) * nb + n..(n + column) * nb + n + column + 1];
+            for (value, &(p, q)) in out.iter_mut().zip(pairs) {
+                // Σ of Ĝ_li Ŭ_jk over (i, j) ∈ {(p, q), (q, p)} and (k, l) ∈ {(r, s), (s, r)},
+                // each pair once when its two entries coincide.
+                let mut sum = at(g, s, p) * at(u, q, r);
+                if r != s {
+                    sum += at(g, r, p) * at(u, q, s);
+                }
+                if p != q {
+                    sum += at(g, s, q) * at(u, p, r);
+                    if r != s {
+                        sum += at(g, r, q) * at(u, p, s);
+                    }
+                }
+                *value -= 2.0 * sum;
+            }
+        }
+    }
+}
+
+/// The first `n` entries of column `k` of a Hessian.
+fn hessian_column(h: &DMatrix<f64>, k: usize, n: usize) -> &[f64] {
+    &h.as_slice()[k * h.nrows()..k * h.nrows() + n]
+}
+
+/// `⟨X, Y⟩ = Σ_ij X_ij Y_ij`.
+fn frobenius(x: &DMatrix<f64>, y: &DMatrix<f64>) -> f64 {
+    x.as_slice()
+        .iter()
+        .zip(y.as_slice())
+        .map(|(a, b)| a * b)
+        .sum()
+}
+
+/// `out = a b`.
+fn multiply(out: &mut DMatrix<f64>, a: &DMatrix<f64>, b: &DMatrix<f64>) {
+    debug_assert_eq!(
+        (a.ncols(), out.shape()),
+        (b.nrows(), (a.nrows(), b.ncols()))
+    );
+    product(out, a, b, false, false);
+}
+
+/// `out = aᵀ b`.
+fn multiply_tn(out: &mut DMatrix<f64>, a: &DMatrix<f64>, b: &DMatrix<f64>) {
+    debug_assert_eq!(
+        (a.nrows(), out.shape()),
+        (b.nrows(), (a.ncols(), b.ncols()))
+    );
+    product(out, a, b, true, false);
+}
+
+/// `out = a bᵀ`.
+fn multiply_nt(out: &mut DMatrix<f64>, a: &DMatrix<f64>, b: &DMatrix<f64>) {
+    debug_assert_eq!(
+        (a.ncols(), out.shape()),
+        (b.ncols(), (a.nrows(), b.nrows()))
+    );
+    product(out, a, b, false, true);
+}
+
+/// `out = op(a) op(b)`, through a kernel of fixed size when all three are square of size 12 or
+/// less: at the joint sizes of the plants (5, 12) a loop of unknown length costs several times
+/// its arithmetic.
+fn product(out: &mut DMatrix<f64>, a: &DMatrix<f64>, b: &DMatrix<f64>, ta: bool, tb: bool) {
+    let (rows, cols) = out.shape();
+    let square = [a.shape(), b.shape()] == [(rows, rows); 2] && rows == cols;
+    let (o, a, b) = (out.as_mut_slice(), a.as_slice(), b.as_slice());
+    macro_rules! fixed {
+        ($($size:literal)*) => {
+            match rows {
+                $($size if square => return square_product::<$size>(o, a, b, ta, tb),)*
+                _ => {}
+            }
+        };
+    }
+    fixed!(1 2 3 4 5 6 7 8 9 10 11 12);
+    let inner = a.len() / rows.max(1);
+    for (j, column) in o.chunks_exact_mut(rows.max(1)).take(cols).enumerate() {
+        column.fill(0.0);
+        for p in 0..inner {
+            let b_pj = if tb {
+                b[p * cols + j]
+            } else {
+                b[j * inner + p]
+            };
+            if ta {
+                for (i, c) in column.iter_mut().enumerate() {
+                    *c += a[i * inner + p] * b_pj;
+                }
+            } else {
+                for (c, a_ip) in column.iter_mut().zip(&a[p * rows..(p + 1) * rows]) {
+                    *c += a_ip * b_pj;
+                }
+            }
+        }
+    }
+}
+
+/// `out = op(a) op(b)` for N×N column-major matrices.
+fn square_product<const N: usize>(out: &mut [f64], a: &[f64], b: &[f64], ta: bool, tb: bool) {
+    let (a, _) = a.as_chunks::<N>();
+    let (b, _) = b.as_chunks::<N>();
+    let (out, _) = out.as_chunks_mut::<N>();
+    match (ta, tb) {
+        (false, false) => {
+            for (o, b_j) in out.iter_mut().zip(b) {
+                let mut column = [0.0; N];
+                for (a_p, b_pj) in a.iter().zip(b_j) {
+                    for (c, a_ip) in column.iter_mut().zip(a_p) {
+                        *c += a_ip * b_pj;
+                    }
+                }
+                *o = column;
+            }
+        }
+        (true, false) => {
+            for (o, b_j) in out.iter_mut().zip(b) {
+                for (c, a_i) in o.iter_mut().zip(a) {
+                    *c = a_i.iter().zip(b_j).map(|(x, y)| x * y).sum();
+                }
+            }
+        }
+        (false, true) => {
+            for (j, o) in out.iter_mut().enumerate() {
+                let mut column = [0.0; N];
+                for (a_p, b_p) in a.iter().zip(b) {
+                    let b_jp = b_p[j];
+                    for (c, a_ip) in column.iter_mut().zip(a_p) {
+                        *c += a_ip * b_jp;
+                    }
+                }
+                *o = column;
+            }
+        }
+        (true, true) => unreachable!("no product of two transposes is formed"),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use domains::{BilinearPlant, Domain, Observability, Plant, build_plant};
+    use nalgebra::{DMatrix, DVector};
+
+    use super::*;
+    use crate::Belief;
+    use crate::bilqr::BeliefDynamics;
+
+    /// `[Ã B̃]ᵀ v` at `(b, a)`: the gradient of `φ = v · F(b, a)` in `(b, a)`, from the exact
+    /// Jacobians.
+    fn gradient(
+        plant: &dyn Plant,
+        dynamics: &mut BeliefDynamics,
+        b: &DVector<f64>,
+        a: &[f64],
+        v: &DVector<f64>,
+    ) -> DVector<f64> {
+        let (nb, na) = (dynamics.belief_len(), a.len());
+        let (mut step, mut next) = (BeliefStep::new(plant), DVector::zeros(nb));
+        dynamics.step(plant, &mut step, b, a, &mut next).unwrap();
+        let (mut a_tilde, mut b_tilde) = (DMatrix::zeros(nb, nb), DMatrix::zeros(nb, na));
+        dynamics.linearize(plant, &step, b, a, &mut a_tilde, &mut b_tilde);
+        let mut g = DVector::zeros(nb + na);
+        g.rows_mut(0, nb).copy_from(&(a_tilde.transpose() * v));
+        g.rows_mut(nb, na).copy_from(&(b_tilde.transpose() * v));
+        g
+    }
+
+    /// The Hessian of `v · F` in `(b, a)` from the contraction (NaN where it writes nothing) and
+    /// by central differences of [`gradient`], at a belief off the prior with correlations.
+    fn hessians(plant: &dyn Plant) -> (DMatrix<f64>, DMatrix<f64>) {
+        let spec = plant.spec();
+        let (n, na) = (spec.dims.n(), spec.dims.na);
+        let mut dynamics = BeliefDynamics::new(plant);
+        let nb = dynamics.belief_len();
+        let prior = Belief::from_prior(&spec.prior, spec.dims.nx);
+        let mut b = DVector::zeros(nb);
+        b.rows_mut(0, n).copy_from(&prior.mean);
+        for i in 0..spec.dims.nx {
+            b[i] += 0.1 * (i as f64 + 1.0);
+        }
+        let coupling = DMatrix::from_fn(n, n, |i, j| 0.02 * ((i + 2 * j) % 5) as f64);
+        let cov = &prior.cov + &coupling * coupling.transpose();
+        dynamics.layout().pack(&cov, &mut b.as_mut_slice()[n..]);
+        let a: Vec<f64> = (0..na).map(|j| 0.7 - 1.1 * j as f64).collect();
+        let v = DVector::from_fn(nb, |i, _| ((i * 7) % 11) as f64 / 11.0 - 0.3);
+
+        let (mut step, mut next) = (BeliefStep::new(plant), DVector::zeros(nb));
+        dynamics.step(plant, &mut step, &b, &a, &mut next).unwrap();
+        let (mut a_tilde, mut b_tilde) = (DMatrix::zeros(nb, nb), DMatrix::zeros(nb, na));
+        dynamics.linearize(plant, &step, &b, &a, &mut a_tilde, &mut b_tilde);
+        let mut curvature = BeliefCurvature::new(n, spec.dims.nx, na, spec.dims.ny, 1);
+        curvature.prepare(0, &step, dynamics.dynamics_hessians());
+        let (mut q_bb, mut q_ab, mut q_aa) = (
+            DMatrix::zeros(nb, nb),
+            DMatrix::zeros(na, nb),
+            DMatrix::zeros(na, na),
+        );
+        curvature.add_to_q(0, dynamics.layout(), &v, &mut q_bb, &mut q_ab, &mut q_aa);
+        let mut analytic = DMatrix::from_element(nb + na, nb + na, f64::NAN);
+        for j in 0..nb {
+            for i in 0..=j {
+                analytic[(i, j)] = q_bb[(i, j)];
+                analytic[(j, i)] = q_bb[(i, j)];
+            }
+        }
+        analytic.view_mut((nb, 0), (na, nb)).copy_from(&q_ab);
+        analytic
+            .view_mut((0, nb), (nb, na))
+            .copy_from(&q_ab.transpose());
+        analytic.view_mut((nb, nb), (na, na)).copy_from(&q_aa);
+
+        let h = 1e-5;
+        let mut differences = DMatrix::zeros(nb + na, nb + na);
+        for c in 0..nb + na {
+            let (mut bp, mut bm, mut ap, mut am) = (b.clone(), b.clone(), a.clone(), a.clone());
+            if c < nb {
+                bp[c] += h;
+                bm[c] -= h;
+            } else {
+                ap[c - nb] += h;
+                am[c - nb] -= h;
+            }
+            let gp = gradient(plant, &mut dynamics, &bp, &ap, &v);
+            let gm = gradient(plant, &mut dynamics, &bm, &am, &v);
+            differences.set_column(c, &((gp - gm) / (2.0 * h)));
+        }
+        (analytic, differences)
+    }
+
+    /// Each kernel against nalgebra's product, at fixed sizes and beyond them, square or not.
+    #[test]
+    fn products_match_nalgebra_at_every_size_and_transpose() {
+        let numbered = |rows: usize, cols: usize, seed: usize| {
+            DMatrix::from_fn(rows, cols, |i, j| {
+                ((i * 7 + j * 3 + seed) % 11) as f64 - 5.0
+            })
+        };
+        for (rows, inner, cols) in [(5, 5, 5), (12, 12, 12), (1, 1, 1), (13, 13, 13), (3, 5, 4)] {
+            let (a, b) = (numbered(rows, inner, 1), numbered(inner, cols, 2));
+            let mut out = DMatrix::from_element(rows, cols, f64::NAN);
+            multiply(&mut out, &a, &b);
+            assert_eq!(out, &a * &b, "{rows}×{inner}×{cols}");
+            let at = a.transpose();
+            multiply_tn(&mut out, &at, &b);
+            assert_eq!(out, &a * &b, "ᵀ {rows}×{inner}×{cols}");
+            let bt = b.transpose();
+            multiply_nt(&mut out, &a, &bt);
+            assert_eq!(out, &a * &b, "{rows}×{inner}×{cols} ᵀ");
+        }
+    }
+
+    /// The blocks of `(b, a) = ([μ, vech Σ], a)`: `(name, first, len)`.
+    fn blocks(plant: &dyn Plant) -> [(&'static str, usize, usize); 3] {
+        let d = plant.spec().dims;
+        let nb = d.n() + d.n() * (d.n() + 1) / 2;
+        [("μ", 0, d.n()), ("Σ", d.n(), nb - d.n()), ("a", nb, d.na)]
+    }
+
+    fn assert_block_matches(
+        plant: &dyn Plant,
+        (analytic, differences): &(DMatrix<f64>, DMatrix<f64>),
+        rows: (&str, usize, usize),
+        columns: (&str, usize, usize),
+    ) {
+        let view = |m: &DMatrix<f64>| {
+            m.view((rows.1, columns.1), (rows.2, columns.2))
+                .into_owned()
+        };
+        let (got, want) = (view(analytic), view(differences));
+        let error = (&got - &want).amax();
+        assert!(
+            error <= 1e-6 * (1.0 + want.amax()),
+            "{} {}-{}: error {error:e} against differences of size {:e}",
+            plant.spec().name,
+            rows.0,
+            columns.0,
+            want.amax()
+        );
+    }
+
+    /// Where `f` is at most quadratic and `g` linear (the aircraft, a bilinear plant), the plant's
+    /// Hessians give every second derivative of `F`, so every block matches.
+    #[test]
+    fn every_block_matches_differences_of_the_jacobians_where_the_plant_is_quadratic() {
+        let plants: [Box<dyn Plant>; 3] = [
+            build_plant(Domain::Aircraft, Observability::Full).unwrap(),
+            build_plant(Domain::Aircraft, Observability::Partial).unwrap(),
+            Box::new(BilinearPlant::synthetic(3, 2, 5, 2)),
+        ];
+        for plant in plants {
+            let hessians = hessians(plant.as_ref());
+            for rows in blocks(plant.as_ref()) {
+                for columns in blocks(plant.as_ref()) {
+                    assert_block_matches(plant.as_ref(), &hessians, rows, columns);
+                }
+            }
+        }
+    }
+
+    /// On the cart-pole the blocks that need no third derivative of `f` match: those with `Σ`,
+    /// and `φ_aa`, since the force enters `f` linearly. `φ_μμ` and `φ_aμ` miss `∂²A/∂z²`.
+    #[test]
+    fn cartpole_blocks_without_third_derivatives_of_f_match_differences_of_the_jacobians() {
+        for observability in [Observability::Full, Observability::Partial] {
+            let plant = build_plant(Domain::Cartpole, observability).unwrap();
+            let hessians = hessians(plant.as_ref());
+            let [mean, cov, input] = blocks(plant.as_ref());
+            for (rows, columns) in [
+                (cov, cov),
+                (cov, mean),
+                (mean, cov),
+                (cov, input),
+                (input, cov),
+                (input, input),
+            ] {
+                assert_block_matches(plant.as_ref(), &hessians, rows, columns);
+            }
+        }
+    }
+}
