@@ -1,6 +1,7 @@
-//! Rerun recordings (issue 5): read back with the rerun crate's own decoder they hold the
-//! rollouts' own numbers on the `step` and `time` timelines and end with a footer; recording never
-//! changes a result, and a recording that cannot be written stops with one warning.
+//! Rerun recordings (issues 5 and 18): read back with the rerun crate's own decoder they hold the
+//! rollouts' own numbers on the `step` and `time` timelines, end with a footer and carry a blueprint
+//! that overlays every solver that applied; recording never changes a result, and a recording that
+//! cannot be written stops with one warning.
 //!
 //! `MIAC_RECORDINGS_DIR` keeps the recordings for `rerun rrd verify` (see `.ci/run`).
 
@@ -13,14 +14,20 @@ use std::sync::Mutex;
 
 use common::{experiment_toml, scratch_dir};
 use harness::record::has_footer;
+use harness::score::{SeedOutcome, score_rollout};
 use harness::{
     Experiment, NoStore, RecordOptions, Recorder, Recordings, Registry, Rollout, RunOptions, Seed,
     rollout,
 };
-use rerun::archetypes::{Boxes2D, LineStrips2D, Scalars, TextDocument, TextLog};
+use rerun::archetypes::{
+    Boxes2D, LineStrips2D, RecordingInfo, Scalars, SeriesLines, TextDocument, TextLog,
+};
 use rerun::external::re_log_encoding::DecoderApp;
+use rerun::external::re_sdk_types::blueprint::archetypes::{
+    ContainerBlueprint, PlotLegend, TimePanelBlueprint, ViewBlueprint, ViewContents,
+};
 use rerun::log::{Chunk, LogMsg};
-use rerun::{ComponentDescriptor, EntityPath, EntityPathPart};
+use rerun::{ComponentDescriptor, EntityPath, EntityPathPart, StoreKind};
 
 /// A folder for this test's recordings: under `MIAC_RECORDINGS_DIR` when set, else scratch.
 fn recordings_dir(name: &str) -> PathBuf {
@@ -35,7 +42,7 @@ fn recordings_dir(name: &str) -> PathBuf {
     }
 }
 
-/// `experiment_toml` with an episode of `steps` steps.
+/// `experiment_toml` of SysID with an episode of `steps` steps.
 fn short_experiment(
     domain: &str,
     observability: &str,
@@ -43,7 +50,18 @@ fn short_experiment(
     seeds: u32,
     steps: usize,
 ) -> String {
-    experiment_toml(domain, observability, "sysid", solvers, seeds).replacen(
+    short_task(domain, observability, "sysid", solvers, seeds, steps)
+}
+
+fn short_task(
+    domain: &str,
+    observability: &str,
+    task: &str,
+    solvers: &[&str],
+    seeds: u32,
+    steps: usize,
+) -> String {
+    experiment_toml(domain, observability, task, solvers, seeds).replacen(
         "\n[cost]",
         &format!("steps = {steps}\n\n[cost]"),
         1,
@@ -70,11 +88,53 @@ struct Row {
     text: Vec<String>,
     centers: Vec<[f32; 2]>,
     strips: Vec<Vec<[f32; 2]>>,
+    /// `SeriesLines` colours as RGBA, and series names.
+    colours: Vec<u32>,
+    names: Vec<String>,
+}
+
+/// A view of a recording's blueprint: its class (`TimeSeries`, `2D`, `TextDocument`) and its
+/// entity filters.
+#[derive(Debug, Clone, Default)]
+struct View {
+    name: String,
+    class: String,
+    contents: Vec<String>,
+    /// `PlotLegend:visible`, if the blueprint sets it.
+    legend: Option<bool>,
+}
+
+/// The blueprint a recording carries: its views and named containers, whether it is activated,
+/// and the time panel's timeline.
+#[derive(Debug, Default)]
+struct Blueprint {
+    views: Vec<View>,
+    containers: BTreeSet<String>,
+    activated: bool,
+    timeline: Option<String>,
+}
+
+impl Blueprint {
+    fn view(&self, name: &str) -> &View {
+        let mut found = self.views.iter().filter(|v| v.name == name);
+        let view = found
+            .next()
+            .unwrap_or_else(|| panic!("no view {name:?} in {:#?}", self.views));
+        assert!(found.next().is_none(), "two views {name:?}");
+        view
+    }
+
+    fn of_class(&self, class: &str) -> Vec<&View> {
+        self.views.iter().filter(|v| v.class == class).collect()
+    }
 }
 
 /// Every row of a recording by entity path, and whether the stream ended with its footer.
 struct Decoded {
     rows: BTreeMap<String, Vec<Row>>,
+    /// `None` if the file holds no blueprint.
+    blueprint: Option<Blueprint>,
+    application: Option<String>,
     has_manifest: bool,
 }
 
@@ -83,17 +143,61 @@ impl Decoded {
         let file = std::io::BufReader::new(std::fs::File::open(path).unwrap());
         let mut decoder = DecoderApp::decode_eager(file).unwrap();
         let mut rows: BTreeMap<String, Vec<Row>> = BTreeMap::new();
+        let mut blueprint_chunks = Vec::new();
+        let mut activated = false;
+        let mut application = None;
         for message in decoder.by_ref() {
-            if let LogMsg::ArrowMsg(_, arrow) = message.unwrap() {
-                let chunk = Chunk::from_arrow_msg(&arrow).unwrap();
-                rows.entry(chunk.entity_path().to_string())
-                    .or_default()
-                    .extend(decode_chunk(&chunk));
+            match message.unwrap() {
+                LogMsg::ArrowMsg(store, arrow) => {
+                    let chunk = Chunk::from_arrow_msg(&arrow).unwrap();
+                    match store.kind() {
+                        StoreKind::Recording => rows
+                            .entry(chunk.entity_path().to_string())
+                            .or_default()
+                            .extend(decode_chunk(&chunk)),
+                        StoreKind::Blueprint => blueprint_chunks.push(chunk),
+                    }
+                }
+                LogMsg::BlueprintActivationCommand(command) => {
+                    activated |= command.make_active;
+                }
+                LogMsg::SetStoreInfo(info) => {
+                    if info.info.store_id.kind() == StoreKind::Recording {
+                        application = Some(info.info.store_id.application_id().to_string());
+                    }
+                }
             }
         }
         // The decoder reads RRD manifests from the footer only.
         let has_manifest = !decoder.rrd_manifests().unwrap().is_empty();
-        Self { rows, has_manifest }
+        let blueprint = (!blueprint_chunks.is_empty()).then(|| Blueprint {
+            activated,
+            ..decode_blueprint(&blueprint_chunks)
+        });
+        Self {
+            rows,
+            blueprint,
+            application,
+            has_manifest,
+        }
+    }
+
+    /// The blueprint, or a failure saying there is none.
+    fn blueprint(&self) -> &Blueprint {
+        self.blueprint
+            .as_ref()
+            .expect("the recording carries no blueprint")
+    }
+
+    /// The static `SeriesLines` row of `path`.
+    fn style(&self, path: &str) -> &Row {
+        let styles: Vec<&Row> = self
+            .rows(path)
+            .iter()
+            .filter(|r| r.timelines.is_empty() && !r.colours.is_empty())
+            .collect();
+        assert_eq!(styles.len(), 1, "{path}");
+        styles[0]
     }
 
     fn rows(&self, path: &str) -> &[Row] {
@@ -166,7 +270,71 @@ fn decode_chunk(chunk: &Chunk) -> Vec<Row> {
     for (row, v) in rows.iter_mut().zip(strips) {
         row.strips = v.iter().map(|s| s.to_vec()).collect();
     }
+    let colours = chunk.iter_slices::<u32>(id(SeriesLines::descriptor_colors()));
+    for (row, v) in rows.iter_mut().zip(colours) {
+        row.colours = v.to_vec();
+    }
+    for names in [
+        SeriesLines::descriptor_names(),
+        RecordingInfo::descriptor_name(),
+    ] {
+        for (row, v) in rows.iter_mut().zip(chunk.iter_slices::<String>(id(names))) {
+            row.names = v.iter().map(|s| s.to_string()).collect();
+        }
+    }
     rows
+}
+
+/// The strings of `component` in every row of `chunk`.
+fn strings(chunk: &Chunk, component: ComponentDescriptor) -> Vec<String> {
+    chunk
+        .iter_slices::<String>(component.component)
+        .flat_map(|v| v.iter().map(|s| s.to_string()).collect::<Vec<_>>())
+        .collect()
+}
+
+/// Views at `/view/<id>` (class, name) and `/view/<id>/ViewContents` (filters), containers at
+/// `/container/<id>`, the time panel at `/time_panel`.
+fn decode_blueprint(chunks: &[Chunk]) -> Blueprint {
+    let mut views: BTreeMap<String, View> = BTreeMap::new();
+    let mut blueprint = Blueprint::default();
+    for chunk in chunks {
+        let path = chunk.entity_path().to_string();
+        let parts: Vec<&str> = path.trim_start_matches('/').split('/').collect();
+        match parts.as_slice() {
+            ["view", id] => {
+                let view = views.entry(id.to_string()).or_default();
+                view.class
+                    .extend(strings(chunk, ViewBlueprint::descriptor_class_identifier()));
+                view.name
+                    .extend(strings(chunk, ViewBlueprint::descriptor_display_name()));
+            }
+            ["view", id, "ViewContents"] => {
+                let view = views.entry(id.to_string()).or_default();
+                view.contents
+                    .extend(strings(chunk, ViewContents::descriptor_query()));
+            }
+            ["view", id, "PlotLegend"] => {
+                let visible = PlotLegend::descriptor_visible().component;
+                let view = views.entry(id.to_string()).or_default();
+                view.legend = chunk
+                    .iter_slices::<bool>(visible)
+                    .filter_map(|v| v.iter().last())
+                    .last();
+            }
+            ["container", _] => blueprint.containers.extend(strings(
+                chunk,
+                ContainerBlueprint::descriptor_display_name(),
+            )),
+            ["time_panel"] => {
+                let timeline = strings(chunk, TimePanelBlueprint::descriptor_timeline());
+                blueprint.timeline = timeline.into_iter().next().or(blueprint.timeline);
+            }
+            _ => {}
+        }
+    }
+    blueprint.views = views.into_values().collect();
+    blueprint
 }
 
 /// Records seed 0 of `text`'s solvers with the library API and returns the file and rollouts.
@@ -219,7 +387,7 @@ fn recording_reads_back_with_the_rollouts_own_numbers() {
         .iter()
         .flat_map(|m| (0..4).map(move |i| format!("theta_{m}{i}")))
         .collect();
-    let mut expected = BTreeSet::from([entity(&["experiment"])]);
+    let mut expected = BTreeSet::from([entity(&["experiment"]), entity(&["status"])]);
     for solver in ["bilqr", "random+ekf"] {
         for (group, names) in [("state", &states), ("theta", &thetas)] {
             for name in names {
@@ -340,7 +508,7 @@ fn recording_reads_back_with_the_rollouts_own_numbers() {
         .map(|s| harness::experiment::file_name_of(&s.termination))
         .collect();
     assert_eq!(terminations, expected);
-    // A predicted horizon starts at the belief it was planned from, at that step's time.
+    // A predicted horizon starts at the belief it was planned from, at that step.
     // One strip per state; the plan for x[3] starts at x[3]'s mean.
     let x3_means = series(&["bilqr", "state", "x3"], 1);
     assert_eq!(x3_means[1], bilqr.steps[0].belief_mean[3]);
@@ -354,7 +522,7 @@ fn recording_reads_back_with_the_rollouts_own_numbers() {
         let first = row.strips[3][0];
         assert_eq!(
             first,
-            [(t as f64 * 0.1) as f32, x3_means[t] as f32],
+            [t as f32, x3_means[t] as f32],
             "step {t}"
         );
     }
@@ -415,13 +583,264 @@ fn mpc_records_its_predicted_mean_but_no_predicted_covariance() {
     let x0_means = recording.series(&entity(&["mpc+ekf", "state", "x0"]), 1);
     for t in 0..STEPS {
         assert_eq!((states[t].strips.len(), thetas[t].strips.len()), (4, 8));
-        let start = [(t as f64 * 0.1) as f32, x0_means[t] as f32];
+        let start = [t as f32, x0_means[t] as f32];
         assert_eq!(states[t].strips[0][0], start, "step {t}");
         // Certainty equivalence: θ stays at the mean it was planned with over the horizon.
         let theta = &thetas[t].strips[7];
         assert!(theta.iter().all(|p| p[1] == theta[0][1]), "step {t}");
     }
     assert_eq!(mpc.steps.len(), STEPS);
+}
+
+/// `+ /part/…`, a view's filter of one entity.
+fn filter(parts: &[&str]) -> String {
+    format!("+ {}", entity(parts))
+}
+
+/// Every filter of every view names an entity the recording holds, or a subtree (`/**`) with one:
+/// no view is empty.
+fn assert_no_empty_view(recording: &Decoded) {
+    for view in &recording.blueprint().views {
+        assert!(!view.contents.is_empty(), "{view:?}");
+        for filter in &view.contents {
+            let target = filter.strip_prefix("+ ").unwrap();
+            let found = match target.strip_suffix("/**") {
+                Some(root) => recording
+                    .rows
+                    .keys()
+                    .any(|p| p.starts_with(&format!("{root}/"))),
+                None => recording.rows.contains_key(target),
+            };
+            assert!(found, "{}: {filter} matches nothing", view.name);
+        }
+    }
+}
+
+/// The solver an entity filter belongs to: its first path part.
+fn solver_of(filter: &str) -> String {
+    let path = filter.strip_prefix("+ /").unwrap();
+    let mut part = String::new();
+    let mut chars = path.chars();
+    while let Some(c) = chars.next() {
+        match c {
+            '\\' => part.extend(chars.next()),
+            '/' => break,
+            c => part.push(c),
+        }
+    }
+    part
+}
+
+/// plotters' BLUE, RED and GREEN as RGBA: the SVG plots' first three solver colours.
+const SVG_COLOURS: [u32; 3] = [0x0000_ffff, 0xff00_00ff, 0x00ff_00ff];
+
+#[test]
+fn recording_opens_on_a_blueprint_that_overlays_every_solver_that_applied() {
+    const STEPS: usize = 4;
+    let solvers = ["bilqr", "random+ekf", "regression"];
+    let text = short_experiment("cartpole", "partial", &solvers, 1, STEPS);
+    let (path, rollouts) = record_seed_zero("cartpole-blueprint", &text);
+    assert!(
+        rollouts["regression"].is_err(),
+        "regression needs full observation"
+    );
+    let applied = ["bilqr", "random+ekf"];
+    let recording = Decoded::read(&path);
+    let blueprint = recording.blueprint();
+    assert!(blueprint.activated, "the blueprint is not made active");
+    assert_eq!(blueprint.timeline.as_deref(), Some("step"));
+    // Seeds of a cell are told apart in the viewer's list, under the cell's name.
+    assert_eq!(
+        recording.application.as_deref(),
+        Some("cartpole-partial-sysid")
+    );
+    assert_eq!(
+        recording.rows(&entity(&["__properties"]))[0].names,
+        ["seed 0"]
+    );
+
+    // One time-series view per quantity, with every solver that applied and only those.
+    for (name, parts) in [
+        ("m_p (kg): estimate ± 2σ", &["theta", "m_p"][..]),
+        ("tr(Σθθ)", &["theta_trace"]),
+        ("log p(θ̂)", &["log_p"]),
+        ("input a[0] and its bounds", &["action", "a0"]),
+        ("planner iterations", &["plan", "iterations"]),
+        ("ψ (rad)", &["state", "psi"]),
+    ] {
+        let view = blueprint.view(name);
+        assert_eq!(view.class, "TimeSeries", "{name}");
+        let expected: Vec<String> = applied
+            .iter()
+            .map(|s| filter(&[&[*s][..], parts].concat()))
+            .collect();
+        assert_eq!(view.contents, expected, "{name}");
+    }
+    // SysID records no cost. The plots hide their legends: `/status` is the key to the colours.
+    assert!(!blueprint.views.iter().any(|v| v.name == "stage cost"));
+    for view in blueprint.of_class("TimeSeries") {
+        assert_eq!(view.legend, Some(false), "{view:?}");
+    }
+
+    // One cart-pole per 2-D view, one view per solver; the horizons in views of their own, only
+    // for the planner that predicts.
+    let drawings: BTreeSet<Vec<String>> = blueprint
+        .of_class("2D")
+        .iter()
+        .filter(|v| v.contents.iter().any(|c| c.contains("cartpole")))
+        .map(|v| v.contents.clone())
+        .collect();
+    let drawing = |solver| vec![format!("{}/**", filter(&[solver, "cartpole"]))];
+    assert_eq!(
+        drawings,
+        BTreeSet::from([drawing("bilqr"), drawing("random+ekf")])
+    );
+    let horizons: BTreeSet<String> = blueprint
+        .of_class("2D")
+        .iter()
+        .filter(|v| !v.contents.iter().any(|c| c.contains("cartpole")))
+        .flat_map(|v| v.contents.clone())
+        .collect();
+    let predicted = |group| filter(&["bilqr", "plan", "predicted", group]);
+    assert_eq!(
+        horizons,
+        BTreeSet::from([
+            predicted("state"),
+            predicted("theta"),
+            predicted("theta_trace")
+        ])
+    );
+    for view in &blueprint.views {
+        let owners: BTreeSet<String> = view.contents.iter().map(|c| solver_of(c)).collect();
+        if view.class == "2D" {
+            assert_eq!(owners.len(), 1, "two solvers in one 2-D view: {view:?}");
+        }
+        assert!(!owners.contains("regression"), "{view:?}");
+    }
+    // The key: each solver's colour and status, in one document.
+    let key_view = blueprint.view("solvers");
+    assert_eq!(key_view.class, "TextDocument");
+    assert_eq!(key_view.contents, [filter(&["status"])]);
+    let key = recording.rows(&entity(&["status"]))[0].text.concat();
+    for row in [
+        "| bilqr | blue | completed 4 steps |",
+        "| random+ekf | red | completed 4 steps |",
+        "| regression | – | not applicable: ",
+    ] {
+        assert!(key.contains(row), "{key}");
+    }
+    assert_eq!(
+        blueprint.view("experiment").contents,
+        [filter(&["experiment"])]
+    );
+    assert_no_empty_view(&recording);
+
+    // A solver's one colour, the SVG plots' one for its place among the solvers that applied.
+    for (solver, colour) in applied.iter().zip(SVG_COLOURS) {
+        let theta = recording.style(&entity(&[solver, "theta", "m_p"]));
+        assert_eq!(theta.colours[1], colour, "{solver}");
+        assert_eq!(theta.names[1], *solver);
+        for parts in [
+            &["theta_trace"][..],
+            &["log_p"],
+            &["plan", "iterations"],
+            &["action", "a0"],
+        ] {
+            let style = recording.style(&entity(&[&[*solver][..], parts].concat()));
+            assert_eq!(style.colours[0], colour, "{solver} {parts:?}");
+        }
+    }
+    // The truth and the bounds are shared: one name and colour for every solver.
+    let shared = |parts: &[&str], series: usize| -> BTreeSet<(u32, String)> {
+        applied
+            .iter()
+            .map(|s| {
+                let style = recording.style(&entity(&[&[*s][..], parts].concat()));
+                (style.colours[series], style.names[series].clone())
+            })
+            .collect()
+    };
+    assert_eq!(shared(&["theta", "m_p"], 0).len(), 1);
+    assert_eq!(shared(&["action", "a0"], 2).len(), 1);
+}
+
+#[test]
+fn miac_recordings_hold_the_scorers_cost_and_success_and_lay_the_aircraft_out_in_grids() {
+    const STEPS: usize = 4;
+    let solvers = ["bilqr", "mpc+ekf"];
+    let text = short_task("aircraft", "full", "miac", &solvers, 1, STEPS);
+    let (path, rollouts) = record_seed_zero("aircraft-miac-blueprint", &text);
+    let experiment = Experiment::from_toml(&text, &Registry::builtin()).unwrap();
+    let recording = Decoded::read(&path);
+    for solver in solvers {
+        let rollout = rollouts[solver].as_ref().unwrap();
+        let SeedOutcome::Completed(metrics) = score_rollout(&experiment.cell, rollout).outcome
+        else {
+            panic!("{solver} failed");
+        };
+        let costs = recording.series(&entity(&[solver, "stage_cost"]), 0);
+        assert_eq!(costs.len(), STEPS);
+        let expected: Vec<f64> = (0..STEPS)
+            .map(|t| {
+                let action = rollout.steps[t].action.as_slice();
+                experiment
+                    .cell
+                    .cost
+                    .stage(rollout.state_at(t).as_slice(), action)
+            })
+            .collect();
+        assert_eq!(costs, expected, "{solver}");
+        let mean = costs.iter().sum::<f64>() / STEPS as f64;
+        let scored = metrics.cost.unwrap();
+        assert!(
+            (mean - scored).abs() <= 1e-12 * scored.abs(),
+            "{solver}: {mean} ≠ {scored}"
+        );
+        let success = recording.series(&entity(&[solver, "success"]), 0);
+        assert_eq!(success.len(), STEPS);
+        assert_eq!(success.last().copied(), metrics.success, "{solver}");
+        assert_eq!(
+            recording.temporal(&entity(&[solver, "success"]))[0].step,
+            Some(1)
+        );
+    }
+
+    let blueprint = recording.blueprint();
+    for group in ["states", "θ_A", "θ_B"] {
+        assert!(
+            blueprint.containers.contains(group),
+            "{:?}",
+            blueprint.containers
+        );
+    }
+    for (name, parts) in [
+        ("stage cost", &["stage_cost"][..]),
+        ("success so far", &["success"]),
+        ("x[2]", &["state", "x2"]),
+        ("θ_B[3]: estimate ± 2σ", &["theta", "theta_b3"]),
+        ("input a[1] and its bounds", &["action", "a1"]),
+    ] {
+        let expected: Vec<String> = solvers
+            .iter()
+            .map(|s| filter(&[&[*s][..], parts].concat()))
+            .collect();
+        assert_eq!(blueprint.view(name).contents, expected, "{name}");
+    }
+    // No drawing of the aircraft; MPC predicts its mean but no tr(Σθθ).
+    assert!(!blueprint.views.iter().any(|v| v.name.contains("cart-pole")));
+    assert!(
+        blueprint
+            .views
+            .iter()
+            .any(|v| v.name == "mpc+ekf: predicted states")
+    );
+    assert!(
+        !blueprint
+            .views
+            .iter()
+            .any(|v| v.name == "mpc+ekf: predicted tr(Σθθ)")
+    );
+    assert_no_empty_view(&recording);
 }
 
 fn miac(args: &[&str]) -> std::process::Output {
@@ -565,4 +984,39 @@ fn a_full_disk_stops_recording_with_one_warning_and_the_same_results() {
             .collect::<Vec<_>>()
     };
     assert_eq!(scores(&recorded), scores(&plain));
+}
+
+/// The threads of this process (Linux).
+#[cfg(target_os = "linux")]
+fn threads() -> usize {
+    let status = std::fs::read_to_string("/proc/self/status").unwrap();
+    let line = status.lines().find(|l| l.starts_with("Threads:")).unwrap();
+    line["Threads:".len()..].trim().parse().unwrap()
+}
+
+/// Each stream into memory that rerun 0.36's `Blueprint::send` makes keeps two threads for good;
+/// a recorder that made one per recording would leave hundreds here. The other tests of this
+/// binary run alongside, so the bound leaves room for their threads.
+#[cfg(target_os = "linux")]
+#[test]
+fn recording_many_seeds_leaves_no_threads_behind() {
+    const RECORDINGS: usize = 100;
+    let registry = Registry::builtin();
+    let text = short_experiment("aircraft", "full", &["random+ekf"], 1, 2);
+    let experiment = Experiment::from_toml(&text, &registry).unwrap();
+    let options = RecordOptions {
+        dir: scratch_dir("recording-threads"),
+        seeds: None,
+    };
+    let recorder = Recorder::new(&experiment, &options);
+    let before = threads();
+    for _ in 0..RECORDINGS {
+        let recording = recorder.open(Seed(0), &|w| panic!("{w}")).unwrap();
+        recording.close(&|w| panic!("{w}"));
+    }
+    let after = threads();
+    assert!(
+        after < before + 60,
+        "{before} threads before {RECORDINGS} recordings, {after} after"
+    );
 }

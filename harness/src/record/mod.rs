@@ -1,17 +1,24 @@
 //! Rerun recordings of rollouts, streamed while they run: one `.rrd` file per cell and seed, with
 //! every solver of the seed in its own entity subtree, so solvers are compared on the same truth
-//! and noise (docs/spec.md §5). A [`Recorder`] is a [`RunObserver`]; docs/design.md lists the
-//! entity paths. Behind the `record` feature, as the only part of the harness that needs `rerun`.
+//! and noise (docs/spec.md §5), and a blueprint that opens the file on that comparison. A
+//! [`Recorder`] is a [`RunObserver`]; docs/design.md lists the entity paths and the views. Behind
+//! the `record` feature, as the only part of the harness that needs `rerun`.
 
+mod blueprint;
+mod layout;
 mod seed_list;
 mod solver;
+mod style;
 
 use std::io::{Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
 use std::sync::{Mutex, OnceLock};
 
+use rerun::archetypes::TextDocument;
 use rerun::external::re_log_encoding::{Decodable, StreamFooter};
-use rerun::{RecordingStream, RecordingStreamBuilder};
+use rerun::{
+    ApplicationId, EntityPath, EntityPathPart, RecordingStream, RecordingStreamBuilder, TimePoint,
+};
 
 pub use seed_list::{SeedList, SeedListError};
 pub use solver::SolverRecorder;
@@ -20,13 +27,13 @@ use crate::experiment::Experiment;
 use crate::rollout::RolloutObserver;
 use crate::run::{Interest, ObserveRuns, RunObserver, SeedObserver, Warn};
 use crate::streams::Seed;
-use solver::Layout;
+use blueprint::BlueprintMessages;
+use layout::{Layout, Shown, Summary};
+use style::Pen;
 
 /// The viewer that reads these files: `pip install rerun-sdk==0.36.3` (the `rerun` crate's
 /// version; older viewers cannot open newer files).
 pub const VIEWER_VERSION: &str = "0.36.3";
-
-const APPLICATION_ID: &str = "miac-bench";
 
 /// What to record.
 #[derive(Debug, Clone)]
@@ -91,7 +98,12 @@ pub struct RecordingReport {
 pub struct Recorder<'a> {
     experiment: &'a Experiment,
     options: &'a RecordOptions,
+    /// The experiment's name: the viewer keeps one layout per application and lists recordings
+    /// under it, so the seeds of a cell share theirs and cells opened together keep their own.
+    application: ApplicationId,
     layout: Layout,
+    /// Each layout made so far, by what the solvers left.
+    blueprints: Mutex<Vec<(Vec<Shown>, BlueprintMessages)>>,
     files: Mutex<Vec<(Seed, PathBuf)>>,
     stopped: OnceLock<String>,
 }
@@ -101,7 +113,9 @@ impl<'a> Recorder<'a> {
         Self {
             experiment,
             options,
+            application: ApplicationId::new_or_unknown(&experiment.name),
             layout: Layout::of(experiment),
+            blueprints: Mutex::new(Vec::new()),
             files: Mutex::new(Vec::new()),
             stopped: OnceLock::new(),
         }
@@ -133,8 +147,8 @@ impl<'a> Recorder<'a> {
         let stream = std::fs::create_dir_all(&self.options.dir)
             .map_err(|e| e.to_string())
             .and_then(|()| {
-                RecordingStreamBuilder::new(APPLICATION_ID)
-                    .recording_name(format!("{} seed {}", self.experiment.name, seed.0))
+                RecordingStreamBuilder::new(self.application.clone())
+                    .recording_name(format!("seed {}", seed.0))
                     // `--record` asked for it: the `RERUN` environment variable must not turn it off.
                     .enabled(true)
                     .save(&partial)
@@ -158,13 +172,9 @@ impl<'a> Recorder<'a> {
             seed,
             partial,
             path,
+            summaries: Mutex::new(Vec::new()),
         };
-        self.layout.log_experiment(
-            &recording.stream,
-            &self.experiment.name,
-            seed,
-            &self.experiment.source,
-        );
+        recording.log_experiment();
         Some(recording)
     }
 
@@ -212,16 +222,68 @@ pub struct SeedRecording<'r> {
     seed: Seed,
     partial: PathBuf,
     path: PathBuf,
+    /// What each solver's rollout left, as it ended.
+    summaries: Mutex<Vec<Summary>>,
 }
 
 impl SeedRecording<'_> {
     /// The observer of solver `name`'s rollout on this seed.
     pub fn solver(&self, name: &str) -> SolverRecorder<'_> {
-        SolverRecorder::new(&self.stream, &self.recorder.layout, name)
+        SolverRecorder::new(&self.stream, &self.recorder.layout, &self.summaries, name)
     }
 
-    /// Writes the footer, checks it and gives the file its final name.
+    /// The experiment file and the seed, as a static document at `/experiment`.
+    fn log_experiment(&self) {
+        let experiment = self.recorder.experiment;
+        let (name, seed) = (&experiment.name, self.seed.0);
+        let document = format!(
+            "# {name}, seed {seed}\n\nSeed {seed} fixes the truth and the noise of every solver \
+             of this recording.\n\n```toml\n{}\n```\n",
+            experiment.source
+        );
+        solver::row(
+            &self.stream,
+            &EntityPath::from_iter([EntityPathPart::new("experiment")]),
+            &TimePoint::default(),
+            &TextDocument::from_markdown(document),
+        );
+    }
+
+    /// The styling and the layout, which follow what the solvers left: each solver that applied
+    /// gets its colour by its place among them, and the views show only what exists.
+    fn log_presentation(&self) -> Result<(), String> {
+        let layout = &self.recorder.layout;
+        let mut summaries =
+            std::mem::take(&mut *self.summaries.lock().unwrap_or_else(|e| e.into_inner()));
+        summaries.sort_by(|a, b| (a.order(layout), &a.name).cmp(&(b.order(layout), &b.name)));
+        let applied: Vec<&Summary> = summaries.iter().filter(|s| s.applied).collect();
+        for (i, summary) in applied.iter().enumerate() {
+            let pen = Pen::nth(i, applied.len());
+            style::log_solver_style(&self.stream, layout, summary, pen);
+        }
+        style::log_status(&self.stream, &summaries);
+        let shown: Vec<Shown> = summaries.iter().map(Summary::shown).collect();
+        let mut blueprints = self
+            .recorder
+            .blueprints
+            .lock()
+            .unwrap_or_else(|e| e.into_inner());
+        if let Some((_, messages)) = blueprints.iter().find(|(s, _)| *s == shown) {
+            messages.send(&self.stream);
+            return Ok(());
+        }
+        let messages = blueprint::dashboard(layout, &summaries)
+            .messages(self.recorder.application.clone())
+            .map_err(|e| format!("cannot write its blueprint: {e}"))?;
+        messages.send(&self.stream);
+        blueprints.push((shown, messages));
+        Ok(())
+    }
+
+    /// Writes the styling, the layout and the footer, checks it and gives the file its final
+    /// name.
     pub fn close(self, warn: &Warn<'_>) {
+        let presented = self.log_presentation();
         let Self {
             recorder,
             stream,
@@ -233,9 +295,11 @@ impl SeedRecording<'_> {
         // Returns once the file writer has written the footer and closed the file.
         stream.finalize_deferred_sinks();
         drop(stream);
-        let closed = has_footer(&partial).and_then(|()| {
-            std::fs::rename(&partial, &path).map_err(|e| format!("cannot rename it: {e}"))
-        });
+        let closed = presented
+            .and_then(|()| has_footer(&partial))
+            .and_then(|()| {
+                std::fs::rename(&partial, &path).map_err(|e| format!("cannot rename it: {e}"))
+            });
         match closed {
             Ok(()) => recorder
                 .files

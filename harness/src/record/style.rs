@@ -1,0 +1,214 @@
+//! The styling of a recording, static, logged once per entity when the seed's recording closes:
+//! then it is known which solvers applied, and each gets the colour the SVG plots give it
+//! (`harness/src/paper/plots.rs`: plotters' blue, red, green, magenta and cyan, in the
+//! experiment's order of the solvers that apply). Series that every solver shares (the true
+//! parameter, the input bounds) carry the same name and colour, so a plot's legend lists them
+//! once.
+
+use plotters::style::RGBColor;
+use plotters::style::colors::{BLUE, CYAN, GREEN, MAGENTA, RED};
+use rerun::archetypes::{Boxes2D, LineStrips2D, SeriesLines, TextDocument};
+use rerun::components::Radius;
+use rerun::{Color, EntityPath, RecordingStream, TimePoint};
+
+use super::layout::{Layout, Paths, Summary};
+use super::solver::row;
+
+/// The SVG plots' colours, in the same order, with their names for the key.
+const SOLVER_COLOURS: [(RGBColor, &str); 5] = [
+    (BLUE, "blue"),
+    (RED, "red"),
+    (GREEN, "green"),
+    (MAGENTA, "magenta"),
+    (CYAN, "cyan"),
+];
+/// The true parameter (black in the SVG plots; the viewer's background is dark).
+const TRUTH: [u8; 3] = [235, 235, 235];
+const BOUND: [u8; 3] = [150, 150, 150];
+const TRACK: [u8; 3] = [110, 110, 110];
+/// Alpha of a solver's ±2σ band, and of the belief where the truth is drawn in full colour.
+const BAND_ALPHA: u8 = 110;
+const BELIEF_ALPHA: u8 = 150;
+
+/// The width of the last solver's lines, and how much wider each one before it is drawn: the
+/// viewer draws the solvers in order, so where two lines coincide (the same random inputs, a
+/// success of 1) the one below still shows at its edges.
+const WIDTH: f32 = 1.25;
+const WIDTH_STEP: f32 = 1.0;
+
+/// A solver's colour and line width, from its place among the solvers that applied.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(super) struct Pen {
+    index: usize,
+    width: f32,
+}
+
+impl Pen {
+    /// The pen of solver `index` of `count` that applied.
+    pub(super) fn nth(index: usize, count: usize) -> Self {
+        Self {
+            index: index % SOLVER_COLOURS.len(),
+            width: WIDTH + WIDTH_STEP * count.saturating_sub(index + 1) as f32,
+        }
+    }
+
+    fn rgb(self) -> [u8; 3] {
+        let RGBColor(r, g, b) = SOLVER_COLOURS[self.index].0;
+        [r, g, b]
+    }
+
+    fn name(self) -> &'static str {
+        SOLVER_COLOURS[self.index].1
+    }
+
+    fn full(self) -> Color {
+        self.rgb().into()
+    }
+
+    fn faded(self, alpha: u8) -> Color {
+        let [r, g, b] = self.rgb();
+        Color::from_unmultiplied_rgba(r, g, b, alpha)
+    }
+}
+
+/// One series of an entity: its colour, width and name, in the order its scalars are logged.
+struct Line(Color, f32, String);
+
+/// Logs the static styling of one solver's entities; `summary` says which exist.
+pub(super) fn log_solver_style(
+    stream: &RecordingStream,
+    layout: &Layout,
+    summary: &Summary,
+    pen: Pen,
+) {
+    let paths = Paths::new(&summary.name, layout);
+    let solver = summary.name.as_str();
+    let fixed = TimePoint::default();
+    let lines = |path: &EntityPath, series: &[Line]| {
+        let style = SeriesLines::new()
+            .with_colors(series.iter().map(|s| s.0))
+            .with_widths(series.iter().map(|s| s.1))
+            .with_names(series.iter().map(|s| s.2.clone()));
+        row(stream, path, &fixed, &style);
+    };
+    let line = |path: &EntityPath| lines(path, &[Line(pen.full(), pen.width, solver.to_owned())]);
+    let labels = &layout.labels;
+    let band = format!("{solver} ± 2σ");
+    // States: each solver's own truth in its colour, its belief fainter. Rerun 0.36 has no dashed
+    // series lines.
+    for path in paths.states(layout) {
+        lines(
+            path,
+            &[
+                Line(pen.full(), pen.width, format!("{solver} true")),
+                Line(pen.faded(BELIEF_ALPHA), WIDTH, format!("{solver} mean")),
+                Line(pen.faded(BAND_ALPHA), 1.0, band.clone()),
+                Line(pen.faded(BAND_ALPHA), 1.0, band.clone()),
+            ],
+        );
+    }
+    // Parameters: one truth for every solver (common random numbers), the estimates in colour.
+    for (path, (_, name)) in paths.thetas(layout).iter().zip(&labels.thetas) {
+        lines(
+            path,
+            &[
+                Line(TRUTH.into(), 1.5, format!("true {name}")),
+                Line(pen.full(), pen.width, solver.to_owned()),
+                Line(pen.faded(BAND_ALPHA), 1.0, band.clone()),
+                Line(pen.faded(BAND_ALPHA), 1.0, band.clone()),
+            ],
+        );
+    }
+    line(&paths.theta_trace);
+    if summary.log_p {
+        line(&paths.log_p);
+    }
+    if summary.steps > 0 {
+        for path in &paths.inputs {
+            lines(
+                path,
+                &[
+                    Line(pen.full(), pen.width, solver.to_owned()),
+                    Line(BOUND.into(), 1.0, "lower bound".to_owned()),
+                    Line(BOUND.into(), 1.0, "upper bound".to_owned()),
+                ],
+            );
+        }
+        line(&paths.iterations);
+        if layout.miac.is_some() {
+            line(&paths.stage_cost);
+            line(&paths.success);
+        }
+    }
+    let strips = |path: &EntityPath, names: &[(String, String)]| {
+        let style = strip_style(pen.full(), 1.5).with_labels(names.iter().map(|(_, n)| n.clone()));
+        row(stream, path, &fixed, &style);
+    };
+    if summary.predicted_means {
+        strips(&paths.predicted_states, &labels.states);
+        strips(&paths.predicted_thetas, &labels.thetas);
+    }
+    if summary.predicted_trace {
+        strips(
+            &paths.predicted_trace,
+            &[(String::new(), "tr(Σθθ)".to_owned())],
+        );
+    }
+    if let Some(drawing) = &paths.drawing {
+        for (cart, pole, colour) in [
+            (&drawing.true_cart, &drawing.true_pole, pen.full()),
+            (
+                &drawing.belief_cart,
+                &drawing.belief_pole,
+                pen.faded(BELIEF_ALPHA),
+            ),
+        ] {
+            row(
+                stream,
+                cart,
+                &fixed,
+                &Boxes2D::update_fields().with_colors([colour]),
+            );
+            row(stream, pole, &fixed, &strip_style(colour, 3.0));
+        }
+        // The window (first strip) unseen, the track and its ticks after it in grey: a colour
+        // list shorter than the strips repeats its last entry.
+        let unseen = Color::from_unmultiplied_rgba(0, 0, 0, 0);
+        let track = strip_style(TRACK.into(), 1.0).with_colors([unseen, TRACK.into()]);
+        row(stream, &drawing.track, &fixed, &track);
+    }
+}
+
+/// `/status`: every solver's colour and how its rollout ended, the key to every view.
+pub(super) fn log_status(stream: &RecordingStream, summaries: &[Summary]) {
+    let mut document = String::from("| solver | colour | status |\n|---|---|---|\n");
+    let count = summaries.iter().filter(|s| s.applied).count();
+    let mut applied = 0;
+    for summary in summaries {
+        let colour = if summary.applied {
+            applied += 1;
+            Pen::nth(applied - 1, count).name()
+        } else {
+            "–"
+        };
+        let status = summary.status.replace('|', "\\|");
+        document.push_str(&format!("| {} | {colour} | {status} |\n", summary.name));
+    }
+    document.push_str(
+        "\nThe colours of every view. Parameters: the estimate, its ±2σ band faded, the truth \
+         white. States and cart-poles: the truth, the belief mean faded; the cart-pole's window \
+         follows the cart (a tick a metre). Inputs: the bounds grey.\n",
+    );
+    row(
+        stream,
+        &EntityPath::from_iter([rerun::EntityPathPart::new("status")]),
+        &TimePoint::default(),
+        &TextDocument::from_markdown(document),
+    );
+}
+
+fn strip_style(colour: Color, radius: f32) -> LineStrips2D {
+    LineStrips2D::update_fields()
+        .with_colors([colour])
+        .with_radii([Radius::new_ui_points(radius)])
+}
