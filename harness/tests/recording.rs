@@ -520,11 +520,7 @@ fn recording_reads_back_with_the_rollouts_own_numbers() {
         assert_eq!(row.strips.len(), 4);
         assert!(row.strips[3].len() > 1);
         let first = row.strips[3][0];
-        assert_eq!(
-            first,
-            [t as f32, x3_means[t] as f32],
-            "step {t}"
-        );
+        assert_eq!(first, [t as f32, x3_means[t] as f32], "step {t}");
     }
 
     let document = recording.rows(&entity(&["experiment"]))[0].text.concat();
