@@ -23,9 +23,13 @@ use domains::perturb::{POINTS, Point};
 
 pub const FIXTURE_SEEDS: u32 = 8;
 
-/// Experiment files, relative to the experiments folder, that only the fixtures run: seeds that
-/// fail or need a covariance repair.
-pub const FIXTURE_ONLY: [&str; 1] = ["fixtures/failed-and-repaired.toml"];
+/// Experiment files, relative to the experiments folder, that only the fixtures run: BiLQR under
+/// the trace and logdet measures, and seeds that fail or need a covariance repair.
+pub const FIXTURE_ONLY: [&str; 3] = [
+    "fixtures/cartpole-full-trace.toml",
+    "fixtures/cartpole-full-logdet.toml",
+    "fixtures/failed-and-repaired.toml",
+];
 
 /// A metric may move by this many times its measured rounding spread.
 pub const MARGIN: f64 = 16.0;
