@@ -7,8 +7,8 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::plant::{
-    Bounds, Dims, Gaussian, Plant, PlantSpec, fill_zero, leading_states_jacobian,
-    observe_leading_states,
+    Bounds, Dims, Gaussian, Plant, PlantSpec, ThirdDerivativesUnavailable, fill_zero,
+    leading_states_jacobian, observe_leading_states,
 };
 
 const DT: f64 = 0.1;
@@ -152,6 +152,19 @@ impl Plant for BilinearPlant {
 
     fn observation_hessians(&self, _x: &[f64], out: &mut [DMatrix<f64>]) {
         fill_zero(out);
+    }
+
+    /// Zero: `∂f/∂s` is affine in `z = [x, θ, a]`.
+    fn weighted_jacobian_hessian(
+        &self,
+        _x: &[f64],
+        _theta: &[f64],
+        _a: &[f64],
+        _weights: &DMatrix<f64>,
+        out: &mut DMatrix<f64>,
+    ) -> Result<(), ThirdDerivativesUnavailable> {
+        out.fill(0.0);
+        Ok(())
     }
 
     fn success(&self, _x: &[f64]) -> bool {

@@ -17,4 +17,6 @@ pub use bilinear::BilinearPlant;
 pub use cartpole::{CartPole, CartPoleVariant};
 pub use catalogue::{Domain, Observability, UnknownName, build_plant};
 pub use linear::LinearPlant;
-pub use plant::{Bounds, Dims, Gaussian, Plant, PlantSpec, sample_gaussian};
+pub use plant::{
+    Bounds, Dims, Gaussian, Plant, PlantSpec, ThirdDerivativesUnavailable, sample_gaussian,
+};

@@ -4,7 +4,7 @@
 
 use nalgebra::DMatrix;
 
-use crate::plant::{Plant, PlantSpec, fill_zero};
+use crate::plant::{Plant, PlantSpec, ThirdDerivativesUnavailable, fill_zero};
 
 /// The linear-Gaussian plant `x' = F_x x + F_θ θ + F_a a`, `g(x) = C x`.
 #[derive(Debug, Clone)]
@@ -93,6 +93,19 @@ impl Plant for LinearPlant {
 
     fn observation_hessians(&self, _x: &[f64], out: &mut [DMatrix<f64>]) {
         fill_zero(out);
+    }
+
+    /// Zero: `∂f/∂s` is constant.
+    fn weighted_jacobian_hessian(
+        &self,
+        _x: &[f64],
+        _theta: &[f64],
+        _a: &[f64],
+        _weights: &DMatrix<f64>,
+        out: &mut DMatrix<f64>,
+    ) -> Result<(), ThirdDerivativesUnavailable> {
+        out.fill(0.0);
+        Ok(())
     }
 
     fn success(&self, _x: &[f64]) -> bool {

@@ -148,6 +148,25 @@ pub trait Plant: Send + Sync {
     /// Hessian of each component `g_i` with respect to `x`: `ny` matrices of size nx×nx.
     fn observation_hessians(&self, x: &[f64], out: &mut [DMatrix<f64>]);
 
+    /// Third derivatives of `f`, contracted with a weight matrix: for `W` (nx×n, `n = nx + nθ`)
+    /// writes into `out` (nz×nz) the Hessian in `z = [x, θ, a]` of
+    /// `⟨W, ∂f/∂s⟩ = Σ_ij W_ij ∂f_i/∂s_j`, `s = [x, θ]`: how the belief Jacobian `A(μ)`, seen
+    /// through `W`, curves with the mean and the input.
+    ///
+    /// The default has none and leaves `out` untouched; the aircraft, the bilinear and the
+    /// linear plants give it exactly (zero: their `∂f/∂s` is affine in `z`).
+    fn weighted_jacobian_hessian(
+        &self,
+        x: &[f64],
+        theta: &[f64],
+        a: &[f64],
+        weights: &DMatrix<f64>,
+        out: &mut DMatrix<f64>,
+    ) -> Result<(), ThirdDerivativesUnavailable> {
+        let _ = (x, theta, a, weights, out);
+        Err(ThirdDerivativesUnavailable)
+    }
+
     /// Whether the true state `x` meets the MIAC objective at this step (docs/spec.md §2).
     fn success(&self, x: &[f64]) -> bool;
 
@@ -157,6 +176,11 @@ pub trait Plant: Send + Sync {
         split_joint(&s, self.spec().dims.nx)
     }
 }
+
+/// The plant does not provide the third derivatives of [`Plant::weighted_jacobian_hessian`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error("the plant does not provide third derivatives of its dynamics")]
+pub struct ThirdDerivativesUnavailable;
 
 /// A draw `mean + L z` with `L Lᵀ = cov` and `z` standard normal.
 pub fn sample_gaussian(g: &Gaussian, rng: &mut dyn rand::RngCore) -> DVector<f64> {
