@@ -7,6 +7,7 @@
 //! | module | owns |
 //! |---|---|
 //! | [`fs`], [`serde_float`] | atomic file writes and temporary files; floats in JSON |
+//! | [`palette`] | the solvers' colours in every picture |
 //! | [`streams`] | the random streams of (experiment, seed, purpose) |
 //! | [`registry`] | solver names and how each is built |
 //! | [`experiment`] | the TOML schema, checked: [`Experiment`], [`Cell`], [`Task`] |
@@ -46,6 +47,7 @@ pub mod fixtures;
 pub mod fs;
 pub mod output;
 pub mod paired;
+pub mod palette;
 pub mod paper;
 #[cfg(feature = "record")]
 pub mod record;

@@ -8,6 +8,7 @@ use plotters::prelude::*;
 use thiserror::Error;
 
 use crate::output::{mean_se, table_header, table_row};
+use crate::palette::solver_colour;
 use crate::run::{CellResults, ScoredSolver};
 use crate::score::{MeanSe, SeedOutcome, SeedScore};
 use crate::streams::Seed;
@@ -33,11 +34,9 @@ struct Series {
     band: Vec<(f64, f64, f64)>,
 }
 
-/// One per solver, in order; black is kept for the truth.
-const COLOURS: [RGBColor; 5] = [BLUE, RED, GREEN, MAGENTA, CYAN];
-
+/// The `i`-th solver's colour; black is kept for the truth.
 fn colour(i: usize) -> RGBColor {
-    COLOURS[i % COLOURS.len()]
+    solver_colour(i).rgb
 }
 
 struct Chart<'a> {

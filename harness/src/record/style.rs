@@ -1,27 +1,18 @@
 //! The styling of a recording, static, logged once per entity when the seed's recording closes:
 //! then it is known which solvers applied, and each gets the colour the SVG plots give it
-//! (`harness/src/paper/plots.rs`: plotters' blue, red, green, magenta and cyan, in the
-//! experiment's order of the solvers that apply). Series that every solver shares (the true
+//! (`harness/src/palette.rs`, in the experiment's order of the solvers that apply). Series that every solver shares (the true
 //! parameter, the input bounds) carry the same name and colour, so a plot's legend lists them
 //! once.
 
 use plotters::style::RGBColor;
-use plotters::style::colors::{BLUE, CYAN, GREEN, MAGENTA, RED};
 use rerun::archetypes::{Boxes2D, LineStrips2D, SeriesLines, TextDocument};
 use rerun::components::Radius;
 use rerun::{Color, EntityPath, RecordingStream, TimePoint};
 
 use super::layout::{Layout, Paths, Summary};
 use super::solver::row;
+use crate::palette::solver_colour;
 
-/// The SVG plots' colours, in the same order, with their names for the key.
-const SOLVER_COLOURS: [(RGBColor, &str); 5] = [
-    (BLUE, "blue"),
-    (RED, "red"),
-    (GREEN, "green"),
-    (MAGENTA, "magenta"),
-    (CYAN, "cyan"),
-];
 /// The true parameter (black in the SVG plots; the viewer's background is dark).
 const TRUTH: [u8; 3] = [235, 235, 235];
 const BOUND: [u8; 3] = [150, 150, 150];
@@ -47,18 +38,18 @@ impl Pen {
     /// The pen of solver `index` of `count` that applied.
     pub(super) fn nth(index: usize, count: usize) -> Self {
         Self {
-            index: index % SOLVER_COLOURS.len(),
+            index,
             width: WIDTH + WIDTH_STEP * count.saturating_sub(index + 1) as f32,
         }
     }
 
     fn rgb(self) -> [u8; 3] {
-        let RGBColor(r, g, b) = SOLVER_COLOURS[self.index].0;
+        let RGBColor(r, g, b) = solver_colour(self.index).rgb;
         [r, g, b]
     }
 
     fn name(self) -> &'static str {
-        SOLVER_COLOURS[self.index].1
+        solver_colour(self.index).name
     }
 
     fn full(self) -> Color {
