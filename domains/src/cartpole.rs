@@ -1,15 +1,14 @@
 //! Cart-pole with unknown pole mass `θ = m_p` (docs/spec.md §2.1, the paper's cart-pole equations),
-//! integrated with explicit Euler. The accelerations are written once, generic over dual
-//! numbers, so the Jacobians and Hessians are exact by construction.
+//! integrated with explicit Euler and written once as a [`SmoothDynamics`], so its Jacobians,
+//! Hessians and third derivatives are exact by construction.
 
-use nalgebra::{DMatrix, DVector, SVector};
-use num_dual::{Dual2SVec64, DualNum, DualSVec64, gradient, hessian};
+use nalgebra::{DMatrix, DVector};
 use std::f64::consts::{FRAC_PI_2, PI};
 
 use crate::plant::{
-    Bounds, Dims, Gaussian, Plant, PlantSpec, fill_zero, leading_states_jacobian,
-    observe_leading_states, sample_gaussian, split_joint,
+    Bounds, Description, Dims, Gaussian, PlantSpec, Quantity, Sketch, sample_gaussian, split_joint,
 };
+use crate::smooth::{DualNumber, SmoothDynamics, SmoothPlant};
 
 const DT: f64 = 0.1;
 const CART_MASS: f64 = 1.0;
@@ -19,9 +18,11 @@ const POLE_LENGTH: f64 = 1.0;
 const MIN_TRUE_POLE_MASS: f64 = 0.1;
 const SUCCESS_BAND: f64 = 12.0 * PI / 180.0;
 const ANGLE: usize = 1;
-
-/// Index map from the accelerations' arguments `u = [ψ, ψ̇, m_p, a]` into `z = [x, θ, a]`.
-const U_IN_Z: [usize; 4] = [1, 3, 4, 5];
+/// The drawing: the cart's half width and height, the window at least this far either side of
+/// the cart-pole and this far beyond its reach, in metres.
+const CART_HALF_SIZE: [f64; 2] = [0.2, 0.1];
+const SKETCH_HALF_WIDTH: f64 = 2.0;
+const SKETCH_MARGIN: f64 = 0.3;
 
 /// Which cart-pole preset to build (docs/spec.md §2.1).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -35,68 +36,65 @@ pub enum CartPoleVariant {
     Upright,
 }
 
-/// The cart-pole, `nx = 4`, `nθ = 1` (the pole mass `m_p`), `na = 1` (docs/spec.md §2.1).
-#[derive(Debug, Clone)]
-pub struct CartPole {
-    spec: PlantSpec,
-}
+/// The cart-pole's equations, `nx = 4`, `nθ = 1` (the pole mass `m_p`), `na = 1`
+/// (docs/spec.md §2.1): `x = [p, ψ, ṗ, ψ̇]`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct CartPole;
 
 impl CartPole {
     /// The cart-pole of `variant`, with its prior, noise, bounds, goal and episode length.
-    pub fn new(variant: CartPoleVariant) -> Self {
-        let (angle, process, full_observation) = match variant {
-            CartPoleVariant::Paper { full_observation } => (
-                FRAC_PI_2,
-                DMatrix::from_diagonal(&DVector::from_vec(vec![0.5, 0.1, 0.5, 0.1])),
-                full_observation,
-            ),
-            CartPoleVariant::Upright => (PI - 0.2, DMatrix::identity(4, 4) * 1e-4, true),
-        };
-        let goal_angle = match variant {
-            CartPoleVariant::Paper { .. } => FRAC_PI_2,
-            CartPoleVariant::Upright => PI,
-        };
-        let ny = if full_observation { 4 } else { 2 };
-        let name = match variant {
-            CartPoleVariant::Paper {
-                full_observation: true,
-            } => "cartpole-full",
-            CartPoleVariant::Paper {
-                full_observation: false,
-            } => "cartpole-partial",
-            CartPoleVariant::Upright => "cartpole-upright",
-        };
-        let spec = PlantSpec {
-            name: name.to_owned(),
-            dims: Dims {
-                nx: 4,
-                ntheta: 1,
-                na: 1,
-                ny,
-            },
-            prior: Gaussian {
-                mean: DVector::from_vec(vec![0.0, angle, 0.0, 0.0, 2.0]),
-                cov: DMatrix::from_diagonal(&DVector::from_vec(vec![1e-4, 1e-4, 1e-4, 1e-4, 2.0])),
-            },
-            process_noise: process,
-            parameter_noise: DMatrix::zeros(1, 1),
-            observation_noise: DMatrix::identity(ny, ny) * 0.01,
-            bounds: Bounds::symmetric(10.0, 1),
-            episode_length: 30,
-            time_step: DT,
-            goal: DVector::from_vec(vec![0.0, goal_angle, 0.0, 0.0]),
-        };
-        Self { spec }
+    pub fn plant(variant: CartPoleVariant) -> SmoothPlant<Self, 4, 1, 1> {
+        SmoothPlant::new(Self, spec(variant))
+    }
+}
+
+fn spec(variant: CartPoleVariant) -> PlantSpec {
+    let (angle, process, full_observation) = match variant {
+        CartPoleVariant::Paper { full_observation } => (
+            FRAC_PI_2,
+            DMatrix::from_diagonal(&DVector::from_vec(vec![0.5, 0.1, 0.5, 0.1])),
+            full_observation,
+        ),
+        CartPoleVariant::Upright => (PI - 0.2, DMatrix::identity(4, 4) * 1e-4, true),
+    };
+    let goal_angle = match variant {
+        CartPoleVariant::Paper { .. } => FRAC_PI_2,
+        CartPoleVariant::Upright => PI,
+    };
+    let ny = if full_observation { 4 } else { 2 };
+    let name = match variant {
+        CartPoleVariant::Paper {
+            full_observation: true,
+        } => "cartpole-full",
+        CartPoleVariant::Paper {
+            full_observation: false,
+        } => "cartpole-partial",
+        CartPoleVariant::Upright => "cartpole-upright",
+    };
+    PlantSpec {
+        name: name.to_owned(),
+        dims: Dims {
+            nx: 4,
+            ntheta: 1,
+            na: 1,
+            ny,
+        },
+        prior: Gaussian {
+            mean: DVector::from_vec(vec![0.0, angle, 0.0, 0.0, 2.0]),
+            cov: DMatrix::from_diagonal(&DVector::from_vec(vec![1e-4, 1e-4, 1e-4, 1e-4, 2.0])),
+        },
+        process_noise: process,
+        parameter_noise: DMatrix::zeros(1, 1),
+        observation_noise: DMatrix::identity(ny, ny) * 0.01,
+        bounds: Bounds::symmetric(10.0, 1),
+        episode_length: 30,
+        time_step: DT,
+        goal: DVector::from_vec(vec![0.0, goal_angle, 0.0, 0.0]),
     }
 }
 
 /// `[p̈, ψ̈]` of the paper's equations, `h = m_c + m_p sin²ψ`.
-fn accelerations<D: DualNum<Primitive = f64> + Copy>(
-    psi: D,
-    omega: D,
-    mass: D,
-    force: D,
-) -> [D; 2] {
+fn accelerations<D: DualNumber>(psi: D, omega: D, mass: D, force: D) -> [D; 2] {
     let (sin, cos) = (psi.sin(), psi.cos());
     let h = mass * sin * sin + CART_MASS;
     let omega_sq = omega * omega;
@@ -108,96 +106,66 @@ fn accelerations<D: DualNum<Primitive = f64> + Copy>(
     [cart, pole]
 }
 
-fn accelerations_args(x: &[f64], theta: &[f64], a: &[f64]) -> SVector<f64, 4> {
-    SVector::from([x[1], x[3], theta[0], a[0]])
-}
-
-impl Plant for CartPole {
-    fn spec(&self) -> &PlantSpec {
-        &self.spec
+impl SmoothDynamics<4, 1, 1> for CartPole {
+    /// Explicit Euler on `[ṗ, ψ̇, p̈, ψ̈]`.
+    fn step<D: DualNumber>(&self, x: &[D; 4], theta: &[D; 1], a: &[D; 1]) -> [D; 4] {
+        let [p, psi, velocity, omega] = *x;
+        let [cart, pole] = accelerations(psi, omega, theta[0], a[0]);
+        [
+            p + velocity * DT,
+            psi + omega * DT,
+            velocity + cart * DT,
+            omega + pole * DT,
+        ]
     }
 
-    fn spec_mut(&mut self) -> &mut PlantSpec {
-        &mut self.spec
+    fn success(&self, x: &[f64; 4], spec: &PlantSpec) -> bool {
+        wrap_angle(x[ANGLE] - spec.goal[ANGLE]).abs() <= SUCCESS_BAND
     }
 
-    fn step(&self, x: &[f64], theta: &[f64], a: &[f64], next: &mut [f64]) {
-        let [cart, pole] = accelerations(x[1], x[3], theta[0], a[0]);
-        next[0] = x[0] + DT * x[2];
-        next[1] = x[1] + DT * x[3];
-        next[2] = x[2] + DT * cart;
-        next[3] = x[3] + DT * pole;
-        crate::perturb::ulp_all(crate::perturb::Point::PlantStep, next);
-    }
-
-    fn observe(&self, x: &[f64], out: &mut [f64]) {
-        observe_leading_states(x, out);
-    }
-
-    fn dynamics_jacobians(
+    fn sample_truth(
         &self,
-        x: &[f64],
-        theta: &[f64],
-        a: &[f64],
-        fx: &mut DMatrix<f64>,
-        ftheta: &mut DMatrix<f64>,
-        fa: &mut DMatrix<f64>,
-    ) {
-        fx.fill_with_identity();
-        fx[(0, 2)] = DT;
-        fx[(1, 3)] = DT;
-        ftheta.fill(0.0);
-        let u = accelerations_args(x, theta, a);
-        // Both accelerations from one evaluation.
-        let rows = gradient(
-            |u: SVector<DualSVec64<4>, 4>| accelerations(u[0], u[1], u[2], u[3]),
-            &u,
-        );
-        for (row, (_, grad)) in rows.iter().enumerate() {
-            fx[(2 + row, ANGLE)] = DT * grad[0];
-            fx[(2 + row, 3)] += DT * grad[1];
-            ftheta[(2 + row, 0)] = DT * grad[2];
-            fa[(2 + row, 0)] = DT * grad[3];
-        }
-        fa[(0, 0)] = 0.0;
-        fa[(1, 0)] = 0.0;
-    }
-
-    fn observation_jacobian(&self, _x: &[f64], gx: &mut DMatrix<f64>) {
-        leading_states_jacobian(gx);
-    }
-
-    fn dynamics_hessians(&self, x: &[f64], theta: &[f64], a: &[f64], out: &mut [DMatrix<f64>]) {
-        fill_zero(out);
-        let u = accelerations_args(x, theta, a);
-        let rows = hessian(
-            |u: SVector<Dual2SVec64<4>, 4>| accelerations(u[0], u[1], u[2], u[3]),
-            &u,
-        );
-        for (row, (_, _, hess)) in rows.iter().enumerate() {
-            for (i, zi) in U_IN_Z.iter().enumerate() {
-                for (j, zj) in U_IN_Z.iter().enumerate() {
-                    out[2 + row][(*zi, *zj)] = DT * hess[(i, j)];
-                }
-            }
-        }
-    }
-
-    fn observation_hessians(&self, _x: &[f64], out: &mut [DMatrix<f64>]) {
-        fill_zero(out);
-    }
-
-    fn success(&self, x: &[f64]) -> bool {
-        wrap_angle(x[ANGLE] - self.spec.goal[ANGLE]).abs() <= SUCCESS_BAND
-    }
-
-    fn sample_truth(&self, rng: &mut dyn rand::RngCore) -> (DVector<f64>, DVector<f64>) {
+        spec: &PlantSpec,
+        rng: &mut dyn rand::RngCore,
+    ) -> (DVector<f64>, DVector<f64>) {
         loop {
-            let s = sample_gaussian(&self.spec.prior, rng);
+            let s = sample_gaussian(&spec.prior, rng);
             if s[4] >= MIN_TRUE_POLE_MASS {
                 return split_joint(&s, 4);
             }
         }
+    }
+
+    fn describe(&self) -> Description {
+        Description {
+            states: vec![
+                Quantity::new("p", "p", "m"),
+                Quantity::new("psi", "ψ", "rad"),
+                Quantity::new("p_dot", "ṗ", "m/s"),
+                Quantity::new("psi_dot", "ψ̇", "rad/s"),
+            ],
+            parameters: vec![Quantity::new("m_p", "m_p", "kg")],
+            inputs: vec![Quantity::new("a", "a", "N")],
+        }
+    }
+
+    /// The cart at `(p, 0)`, the pole to `(p + L sin ψ, −L cos ψ)`: `ψ = 0` hangs below the
+    /// cart, `ψ = π` stands above it; the window follows the cart along its track.
+    fn sketch(&self, x: &[f64; 4], _theta: &[f64; 1]) -> Option<Sketch> {
+        let [p, psi, ..] = *x;
+        let tip = [p + POLE_LENGTH * psi.sin(), -POLE_LENGTH * psi.cos()];
+        let (low, high) = (p.min(tip[0]), p.max(tip[0]));
+        let (centre, half) = (
+            0.5 * (low + high),
+            SKETCH_HALF_WIDTH.max(0.5 * (high - low) + SKETCH_MARGIN + CART_HALF_SIZE[0]),
+        );
+        let height = POLE_LENGTH + SKETCH_MARGIN;
+        Some(Sketch {
+            boxes: vec![([p, 0.0], CART_HALF_SIZE)],
+            lines: vec![vec![[p, 0.0], tip]],
+            window: [[centre - half, -height], [centre + half, height]],
+            track: Some(0.0),
+        })
     }
 }
 

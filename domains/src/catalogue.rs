@@ -48,10 +48,10 @@ pub fn build_plant(
 ) -> Result<Box<dyn Plant>, UnknownName> {
     let full = observability == Observability::Full;
     Ok(match domain {
-        Domain::Cartpole => Box::new(CartPole::new(CartPoleVariant::Paper {
+        Domain::Cartpole => Box::new(CartPole::plant(CartPoleVariant::Paper {
             full_observation: full,
         })),
-        Domain::CartpoleUpright if full => Box::new(CartPole::new(CartPoleVariant::Upright)),
+        Domain::CartpoleUpright if full => Box::new(CartPole::plant(CartPoleVariant::Upright)),
         Domain::CartpoleUpright => {
             return Err(UnknownName {
                 field: "observability",

@@ -8,15 +8,20 @@ mod aircraft;
 mod bilinear;
 mod cartpole;
 mod catalogue;
+mod derivative_check;
 mod linear;
 pub mod perturb;
 mod plant;
+mod smooth;
 
 pub use aircraft::Aircraft;
 pub use bilinear::BilinearPlant;
 pub use cartpole::{CartPole, CartPoleVariant};
 pub use catalogue::{Domain, Observability, UnknownName, build_plant};
+pub use derivative_check::{DerivativeMismatch, check_derivatives};
 pub use linear::LinearPlant;
 pub use plant::{
-    Bounds, Dims, Gaussian, Plant, PlantSpec, ThirdDerivativesUnavailable, sample_gaussian,
+    Bounds, Description, Dims, Gaussian, Plant, PlantSpec, Quantity, Sketch,
+    ThirdDerivativesUnavailable, sample_gaussian,
 };
+pub use smooth::{DualNumber, SmoothDynamics, SmoothPlant};

@@ -170,11 +170,99 @@ pub trait Plant: Send + Sync {
     /// Whether the true state `x` meets the MIAC objective at this step (docs/spec.md §2).
     fn success(&self, x: &[f64]) -> bool;
 
+    /// Names and units of the states, parameters and inputs, for outputs; `x[i]`, `θ[i]` and
+    /// `a[i]` without units by default.
+    fn describe(&self) -> Description {
+        Description::indexed(self.spec().dims)
+    }
+
+    /// A 2-D drawing of the plant in state `x` with parameters `θ`, for recordings; none by
+    /// default.
+    fn sketch(&self, x: &[f64], theta: &[f64]) -> Option<Sketch> {
+        let _ = (x, theta);
+        None
+    }
+
     /// Draws the true initial state and parameters from the prior (docs/spec.md §1).
     fn sample_truth(&self, rng: &mut dyn rand::RngCore) -> (DVector<f64>, DVector<f64>) {
         let s = sample_gaussian(&self.spec().prior, rng);
         split_joint(&s, self.spec().dims.nx)
     }
+}
+
+/// One named quantity of a plant: a state, a parameter or an input.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Quantity {
+    /// ASCII letters, digits and `_`, for entity paths and column names, e.g. `psi_dot`.
+    pub key: String,
+    /// The name as written in the docs, e.g. `ψ̇`.
+    pub symbol: String,
+    /// The unit, e.g. `rad/s`; empty for a pure number.
+    pub unit: String,
+}
+
+impl Quantity {
+    /// A quantity from its key, symbol and unit.
+    pub fn new(key: &str, symbol: &str, unit: &str) -> Self {
+        Self {
+            key: key.to_owned(),
+            symbol: symbol.to_owned(),
+            unit: unit.to_owned(),
+        }
+    }
+
+    /// `symbol (unit)`, or the symbol alone without a unit.
+    pub fn label(&self) -> String {
+        if self.unit.is_empty() {
+            self.symbol.clone()
+        } else {
+            format!("{} ({})", self.symbol, self.unit)
+        }
+    }
+}
+
+/// What a plant's numbers are, for outputs (plots, recordings); the time step is
+/// [`PlantSpec::time_step`].
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Description {
+    /// One per state `x_i`.
+    pub states: Vec<Quantity>,
+    /// One per unknown parameter `θ_i`.
+    pub parameters: Vec<Quantity>,
+    /// One per input `a_i`.
+    pub inputs: Vec<Quantity>,
+}
+
+impl Description {
+    /// `x[i]`, `θ[i]` and `a[i]` (keys `x0`, `theta0`, `a0`, …) without units.
+    pub fn indexed(dims: Dims) -> Self {
+        let indexed = |key: &str, symbol: &str, n: usize| {
+            (0..n)
+                .map(|i| Quantity::new(&format!("{key}{i}"), &format!("{symbol}[{i}]"), ""))
+                .collect()
+        };
+        Self {
+            states: indexed("x", "x", dims.nx),
+            parameters: indexed("theta", "θ", dims.ntheta),
+            inputs: indexed("a", "a", dims.na),
+        }
+    }
+}
+
+/// A 2-D drawing of a plant in one state, in metres with `y` up: boxes, polylines, the window
+/// that frames it and optionally a track with a tick every metre.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Sketch {
+    /// Rectangles as `(centre, half size)`.
+    pub boxes: Vec<([f64; 2], [f64; 2])>,
+    /// Polylines, each a list of points.
+    pub lines: Vec<Vec<[f64; 2]>>,
+    /// The region the drawing should be seen in, `[lower left, upper right]`; a recording
+    /// frames the union of the true and the believed plant's windows.
+    pub window: [[f64; 2]; 2],
+    /// The height of a horizontal track across the window with a tick every metre, which shows
+    /// the plant move while the window follows it.
+    pub track: Option<f64>,
 }
 
 /// The plant does not provide the third derivatives of [`Plant::weighted_jacobian_hessian`].
