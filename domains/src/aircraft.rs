@@ -21,11 +21,30 @@ const KNOWN_A: [[f64; NX]; 3] = [
 ];
 const MAX_ANGLE_OF_ATTACK: f64 = 30.0 * PI / 180.0;
 
+/// `aircraft-trim`'s process noise `W_x` (docs/spec.md §2.2).
+const TRIM_PROCESS_NOISE: [f64; NX] = [1e-3, 1e-3, 1e-4, 1e-4];
+/// `aircraft-trim`'s observation noise variance on every state.
+const TRIM_OBSERVATION_NOISE: f64 = 1e-4;
+/// `aircraft-trim`'s success band, `|x[1]| ≤` this and `|x[2]| ≤` [`TRIM_ANGLE_BAND`].
+const TRIM_BAND: f64 = 0.1;
+const TRIM_ANGLE_BAND: f64 = 5.0 * PI / 180.0;
+
+/// What the MIAC success test asks of the true state (docs/spec.md §2.2).
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum SuccessTest {
+    /// The paper's: `0 ≤ x[2] ≤ 30°` and `x[1] ≥ 0`.
+    Paper,
+    /// `aircraft-trim`'s band around the goal: `|x[1] − goal₁| ≤ TRIM_BAND` and
+    /// `|x[2] − goal₂| ≤ TRIM_ANGLE_BAND`.
+    AroundGoal,
+}
+
 /// The longitudinal aircraft, `nx = 4`, `nθ = 8`, `na = 2` (docs/spec.md §2.2).
 #[derive(Debug, Clone)]
 pub struct Aircraft {
     spec: PlantSpec,
     known_a: Matrix4<f64>,
+    success: SuccessTest,
 }
 
 impl Aircraft {
@@ -72,7 +91,26 @@ impl Aircraft {
                 known_a[(row, col + 1)] = *v;
             }
         }
-        Self { spec, known_a }
+        Self {
+            spec,
+            known_a,
+            success: SuccessTest::Paper,
+        }
+    }
+
+    /// `aircraft-trim` (docs/spec.md §2.2), where MIAC can be won: the paper's dynamics and prior
+    /// with full observation, held at trim (goal `x = 0`) within a band centred on the goal,
+    /// with process and observation noise small enough for a controller that knows θ to stay in
+    /// it.
+    pub fn trim() -> Self {
+        let mut plant = Self::new(true);
+        let spec = &mut plant.spec;
+        spec.name = "aircraft-trim".to_owned();
+        spec.process_noise = DMatrix::from_diagonal(&DVector::from_row_slice(&TRIM_PROCESS_NOISE));
+        spec.observation_noise = DMatrix::identity(NX, NX) * TRIM_OBSERVATION_NOISE;
+        spec.goal = DVector::zeros(NX);
+        plant.success = SuccessTest::AroundGoal;
+        plant
     }
 }
 
@@ -158,6 +196,12 @@ impl Plant for Aircraft {
     }
 
     fn success(&self, x: &[f64]) -> bool {
-        (0.0..=MAX_ANGLE_OF_ATTACK).contains(&x[2]) && x[1] >= 0.0
+        match self.success {
+            SuccessTest::Paper => (0.0..=MAX_ANGLE_OF_ATTACK).contains(&x[2]) && x[1] >= 0.0,
+            SuccessTest::AroundGoal => {
+                let goal = &self.spec.goal;
+                (x[1] - goal[1]).abs() <= TRIM_BAND && (x[2] - goal[2]).abs() <= TRIM_ANGLE_BAND
+            }
+        }
     }
 }

@@ -16,6 +16,8 @@ pub enum Domain {
     CartpoleUpright,
     /// `aircraft`, the longitudinal aircraft (docs/spec.md §2.2).
     Aircraft,
+    /// `aircraft-trim`, the aircraft held at trim, full observation only (docs/spec.md §2.2).
+    AircraftTrim,
 }
 
 /// What the plant's observation `g(x)` shows, named `observability` in an experiment file.
@@ -60,5 +62,13 @@ pub fn build_plant(
             });
         }
         Domain::Aircraft => Box::new(Aircraft::new(full)),
+        Domain::AircraftTrim if full => Box::new(Aircraft::trim()),
+        Domain::AircraftTrim => {
+            return Err(UnknownName {
+                field: "observability",
+                given: "partial".into(),
+                known: "full (aircraft-trim is defined with full observation only)".into(),
+            });
+        }
     })
 }

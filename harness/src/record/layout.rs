@@ -70,7 +70,7 @@ impl Labels {
                 dt: 0.1,
                 cartpole: true,
             },
-            Domain::Aircraft => Self {
+            Domain::Aircraft | Domain::AircraftTrim => Self {
                 states: indexed("x", "x", 4),
                 thetas: [indexed("theta_a", "θ_A", 4), indexed("theta_b", "θ_B", 4)].concat(),
                 dt: 0.1,
