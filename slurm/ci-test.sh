@@ -1,0 +1,277 @@
+#!/usr/bin/env bash
+# CI's Slurm test: a one-node Slurm cluster on 127.0.0.1 runs `miac reproduce --seeds 4` as an
+# 8-task array through slurm/submit.sh, with the dependent merge job, and the merged folder must
+# hold the bytes of a local `miac reproduce --seeds 4`, every file but the timings.json files,
+# which hold wall times (harness/tests/reproduce.rs leaves out the same).
+#
+# It installs Debian's Slurm and MUNGE (slurmctld slurmd slurm-client munge) if they are missing,
+# then starts munged, slurmctld and slurmd as root without systemd, each with its configuration,
+# key, state, sockets and logs under $MIAC_SLURM_CI_DIR, and stops them by their process ids at
+# the end, however the test ends. Where it cannot run (not root, no apt-get, the packages do not
+# install) it says why and exits 77 (skipped), never 0; with MIAC_SLURM_REQUIRED=1 it fails then.
+#
+#   slurm/ci-test.sh
+#
+# MIAC (default $CARGO_TARGET_DIR/debug/miac, what `cargo test --workspace` builds),
+# MIAC_SLURM_CI_DIR (default ${TMPDIR:-/tmp}/miac-slurm-ci, wiped), MIAC_SLURM_PORTS (the
+# controller's and the node daemon's TCP ports, default "26817 26818").
+#
+# What a loopback Slurm needs (Debian 12: Slurm 22.05, MUNGE 0.5.15):
+#  * SLURM_CONF set before any Slurm command: without a configuration file each client looks the
+#    controller up in DNS (configless mode);
+#  * munged wants its socket folder a+x and its key folder private, so they are two folders;
+#  * NoInAddrAny keeps slurmd on 127.0.0.1 but not slurmctld, which needs NoCtldInAddrAny and then
+#    binds what the host name resolves to; where that is not a loopback address the test runs in
+#    a private UTS namespace named localhost;
+#  * the scheduler's default batch_sched_delay starts array tasks in pairs every 3 s; it is 0 here;
+#  * `sbatch --wait` returns 0 for a job cancelled before it ran (a merge whose array failed), so
+#    slurm/submit.sh --wait polls the merge's state instead.
+set -euo pipefail
+self=$(readlink -f "${BASH_SOURCE[0]}")
+cd "$(dirname "$self")/.."
+export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/miac-bench/target}"
+miac=${MIAC:-$CARGO_TARGET_DIR/debug/miac}
+dir=${MIAC_SLURM_CI_DIR:-${TMPDIR:-/tmp}/miac-slurm-ci}
+read -r ctld_port slurmd_port <<<"${MIAC_SLURM_PORTS:-26817 26818}"
+export SLURM_CONF=$dir/etc/slurm.conf
+munge_socket=$dir/munge/munge.socket.2
+seeds=4
+# An array numbered from 10 in steps of 2: each task's shard is (id − min)/step + 1.
+array=10-24:2
+
+export MIAC_SLURM_CI_STARTED=${MIAC_SLURM_CI_STARTED:-$(date +%s.%N)}
+seconds_since() { awk -v a="$1" -v b="$(date +%s.%N)" 'BEGIN { printf "%.1f", b - a }'; }
+say() { echo "slurm/ci-test.sh: $*" >&2; }
+fail() {
+    say "FAILED: $*"
+    exit 1
+}
+skip() {
+    say "SKIPPED, not passed: $*"
+    [[ ${MIAC_SLURM_REQUIRED:-0} == 1 ]] && fail "MIAC_SLURM_REQUIRED=1 and the test could not run"
+    exit 77
+}
+
+[[ -x $miac ]] || fail "MIAC=$miac is not an executable (cargo test --workspace builds it)"
+[[ $(id -u) == 0 ]] ||
+    skip "it starts munged, slurmctld and slurmd as root, and runs as uid $(id -u)"
+
+installed() {
+    local program
+    for program in munged mungekey slurmctld slurmd sbatch scontrol sinfo; do
+        command -v "$program" >/dev/null || return 1
+    done
+}
+
+install_slurm() {
+    local log=$1 made_policy=0 t0
+    if installed; then
+        return 0
+    fi
+    command -v apt-get >/dev/null || skip "Slurm is not installed and there is no apt-get"
+    t0=$(date +%s.%N)
+    # Package scripts must not start the system's munge and Slurm services.
+    if [[ ! -e /usr/sbin/policy-rc.d ]]; then
+        printf '#!/bin/sh\nexit 101\n' >/usr/sbin/policy-rc.d
+        chmod 755 /usr/sbin/policy-rc.d
+        made_policy=1
+    fi
+    local packages=(slurmctld slurmd slurm-client munge) status=0
+    export DEBIAN_FRONTEND=noninteractive
+    {
+        apt-get install -y --no-install-recommends "${packages[@]}" ||
+            { apt-get update && apt-get install -y --no-install-recommends "${packages[@]}"; }
+    } >"$log" 2>&1 || status=$?
+    ((made_policy)) && rm -f /usr/sbin/policy-rc.d
+    if ((status)); then
+        tail -n 5 "$log" >&2
+        skip "apt-get could not install ${packages[*]} (exit $status, log $log)"
+    fi
+    installed || skip "apt-get installed ${packages[*]}, but not all of munged, mungekey," \
+        "slurmctld, slurmd, sbatch, scontrol and sinfo are on PATH ($PATH)"
+    say "installed ${packages[*]} in $(seconds_since "$t0") s"
+}
+
+# A pid is one of this test's daemons only while its command line names this test's folder.
+ours() { { tr "\0" " " <"/proc/$1/cmdline"; } 2>/dev/null | grep -qF "$dir/"; }
+
+stop() { # stop NAME PID: SIGTERM, then SIGKILL after 15 s
+    local name=$1 pid=$2 i
+    ours "$pid" || return 0
+    kill -TERM "$pid" 2>/dev/null || return 0
+    for ((i = 0; i < 150; i++)); do
+        ours "$pid" || return 0
+        sleep 0.1
+    done
+    say "$name (pid $pid) ignored SIGTERM for 15 s; SIGKILL"
+    kill -KILL "$pid" 2>/dev/null || true
+}
+
+daemons=() # "name pid", in the order they started
+stop_daemons() {
+    local i entry
+    if ((${#daemons[@]} > 1)); then
+        timeout 10 scontrol shutdown >/dev/null 2>&1 || true
+    fi
+    for ((i = ${#daemons[@]} - 1; i >= 0; i--)); do
+        entry=${daemons[i]}
+        stop "${entry% *}" "${entry#* }"
+    done
+    daemons=()
+}
+
+# A daemon a killed earlier run left behind, found by its pid file.
+stop_leftovers() {
+    local file
+    for file in "$dir"/pids/*.pid; do
+        [[ -r $file ]] && stop "leftover $(basename "$file" .pid)" "$(<"$file")"
+    done
+    return 0
+}
+
+until_ready() { # until_ready SECONDS WHAT COMMAND...
+    local seconds=$1 what=$2 deadline=$(($(date +%s) + $1))
+    shift 2
+    until timeout 5 "$@" >/dev/null 2>&1; do
+        (($(date +%s) < deadline)) || fail "$what not ready after $seconds s; logs in $dir/logs/"
+        sleep 0.1
+    done
+}
+
+write_configuration() {
+    rm -rf "$dir"
+    mkdir -p "$dir"/{etc,state,spool,pids,logs,jobs}
+    install -d -m 0755 "$dir/munge"
+    install -d -m 0700 "$dir/munge-key"
+    mungekey --create --keyfile="$dir/munge-key/munge.key" --force
+    cat >"$SLURM_CONF" <<EOF
+ClusterName=miac-ci
+SlurmctldHost=localhost(127.0.0.1)
+SlurmctldPort=$ctld_port
+SlurmdPort=$slurmd_port
+CommunicationParameters=NoCtldInAddrAny,NoInAddrAny
+SlurmUser=root
+SlurmdUser=root
+AuthType=auth/munge
+AuthInfo=socket=$munge_socket
+CredType=cred/munge
+StateSaveLocation=$dir/state
+SlurmdSpoolDir=$dir/spool
+SlurmctldPidFile=$dir/pids/slurmctld.pid
+SlurmdPidFile=$dir/pids/slurmd.pid
+SlurmctldLogFile=$dir/logs/slurmctld.log
+SlurmdLogFile=$dir/logs/slurmd.log
+ProctrackType=proctrack/linuxproc
+TaskPlugin=task/none
+JobAcctGatherType=jobacct_gather/none
+AccountingStorageType=accounting_storage/none
+JobCompType=jobcomp/none
+MpiDefault=none
+MailProg=/bin/true
+SwitchType=switch/none
+SelectType=select/cons_tres
+SelectTypeParameters=CR_CPU
+SchedulerParameters=batch_sched_delay=0
+ReturnToService=2
+SlurmdParameters=config_overrides
+NodeName=localhost NodeAddr=127.0.0.1 NodeHostname=localhost CPUs=$(nproc) State=UNKNOWN
+PartitionName=ci Nodes=localhost Default=YES MaxTime=INFINITE State=UP
+EOF
+}
+
+start_daemons() {
+    local t0
+    t0=$(date +%s.%N)
+    munged --foreground --key-file="$dir/munge-key/munge.key" --socket="$munge_socket" \
+        --pid-file="$dir/pids/munged.pid" --log-file="$dir/logs/munged.log" \
+        --seed-file="$dir/munge-key/munged.seed" </dev/null >"$dir/logs/munged.out" 2>&1 &
+    daemons+=("munged $!")
+    echo $! >"$dir/pids/munged.pid"
+    until_ready 15 munged sh -c "munge -n -S '$munge_socket' | unmunge -S '$munge_socket'"
+    # -D: in the foreground, so that $! is the daemon; -c: from a clean state.
+    slurmctld -D -c -f "$SLURM_CONF" </dev/null >"$dir/logs/slurmctld.out" 2>&1 &
+    daemons+=("slurmctld $!")
+    until_ready 30 slurmctld sh -c 'scontrol ping | grep -q UP'
+    slurmd -D -N localhost -f "$SLURM_CONF" </dev/null >"$dir/logs/slurmd.out" 2>&1 &
+    daemons+=("slurmd $!")
+    until_ready 30 "the node" sh -c 'sinfo -h -n localhost -o %T | grep -qx idle'
+    say "munged, slurmctld and slurmd up in $(seconds_since "$t0") s ($(sinfo --version))"
+    local listening
+    if command -v ss >/dev/null; then
+        listening=$(ss -ltnH | awk -v port=":($ctld_port|$slurmd_port)\$" '$4 ~ port { print $4 }')
+        [[ -n $listening ]] || fail "nothing listens on ports $ctld_port and $slurmd_port"
+        if grep -qv '^127\.' <<<"$listening"; then
+            fail "a Slurm daemon listens beyond 127.0.0.1: $(tr '\n' ' ' <<<"$listening")"
+        fi
+    fi
+}
+
+run_test() {
+    trap stop_daemons EXIT
+    trap 'exit 130' INT TERM
+    local host address
+    host=$(hostname)
+    address=$(getent ahostsv4 "$host" | awk 'NR == 1 { print $1 }')
+    [[ $address == 127.* ]] || fail "host name $host resolves to ${address:-nothing}, not 127.x"
+    stop_leftovers
+    write_configuration
+    # One copy of the executable for the jobs and the local run: the per-seed files hold a hash
+    # of it, and a rebuild of $miac during the test must change nothing.
+    cp "$miac" "$dir/miac"
+    # The same for the experiment files, which an edit of the work tree must not change halfway.
+    cp -r harness/experiments "$dir/experiments"
+    start_daemons
+
+    local t0 out=$dir/slurm-results local=$dir/local-results
+    t0=$(date +%s.%N)
+    local args=(--seeds "$seeds" --experiments "$dir/experiments")
+    MIAC=$dir/miac MIAC_SLURM_DIR=$dir/jobs slurm/submit.sh --wait --array="$array" \
+        --cpus-per-task=1 --time=00:10:00 reproduce "${args[@]}" --out "$out" \
+        >"$dir/logs/submit.out" 2>&1 || {
+        cat "$dir/logs/submit.out" >&2
+        tail -n 3 "$dir"/jobs/*.out >&2 || true
+        fail "the array or the merge job failed; job logs in $dir/jobs/"
+    }
+    say "array of 8 shards and the merge job in $(seconds_since "$t0") s"
+
+    # Every task ran its own shard, the one its array index gives.
+    local logs shards expected
+    logs=("$dir"/jobs/miac-reproduce-*_*.out)
+    shards=$(grep -ho '(shard [0-9]*/[0-9]*)' "${logs[@]}" | sort -V | tr '\n' ' ')
+    expected=$(for i in {1..8}; do printf '(shard %d/8) ' "$i"; done)
+    [[ ${#logs[@]} == 8 && $shards == "$expected" ]] ||
+        fail "expected 8 task logs with shards 1/8 … 8/8, found ${#logs[@]}: $shards"
+    grep -q '^| ' "$dir"/jobs/miac-reproduce-merge-*.out || fail "the merge printed no table"
+
+    t0=$(date +%s.%N)
+    "$dir/miac" reproduce "${args[@]}" --out "$local" >/dev/null 2>"$dir/logs/local.err" ||
+        fail "the local run failed: $(tail -n 1 "$dir/logs/local.err")"
+    say "local miac reproduce --seeds $seeds in $(seconds_since "$t0") s"
+
+    local timings same differing
+    timings=$(find "$local" -name timings.json | wc -l)
+    ((timings > 0)) || fail "the local run wrote no timings.json"
+    [[ $(find "$out" -name timings.json | wc -l) == "$timings" ]] ||
+        fail "the merged folder lacks timings.json files"
+    differing=$(diff -rq --exclude=timings.json "$local" "$out") || true
+    [[ -z $differing ]] || fail "the merged folder differs from the local run:"$'\n'"$differing"
+    same=$(find "$local" -type f ! -name timings.json | wc -l)
+    ((same > 100)) || fail "only $same files compared"
+    stop_daemons
+    say "passed in $(seconds_since "$MIAC_SLURM_CI_STARTED") s: $same files byte-identical to a" \
+        "local run ($timings timings.json files, wall times, not compared); daemons stopped"
+}
+
+if [[ ${1:-} == --in-namespace ]]; then
+    hostname localhost
+    run_test
+    exit
+fi
+install_slurm "${TMPDIR:-/tmp}/miac-slurm-ci-apt.log"
+address=$(getent ahostsv4 "$(hostname)" | awk 'NR == 1 { print $1 }')
+if [[ $address == 127.* ]]; then
+    run_test
+else
+    # slurmctld binds the address the host name resolves to: a private host name, localhost.
+    exec unshare --uts -- "$self" --in-namespace
+fi
