@@ -20,15 +20,17 @@ use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+use crate::batch::{BatchError, Part};
 use crate::experiment::{ConfigError, LoadError, load_experiment};
 use crate::fixtures::{self, FixtureError};
 use crate::fs::WriteError;
 use crate::output;
-use crate::paper::{self, Part, ReproduceError, ReproduceOptions};
+use crate::paper::{self, ReproduceError, ReproduceOptions};
 use crate::record::{self, RecordOptions, Recordings, SeedList};
 use crate::registry::Registry;
 use crate::run::{NoObservers, NoStore, ObserveRuns, RunError, RunOptions, run_observed};
 use crate::shards::{Shard, ShardError};
+use crate::sweep::{self, SweepError, SweepOptions};
 use crate::writers::{Registration, Writer, WritersError};
 use clap::error::ErrorKind;
 use clap::{Args, Parser, Subcommand};
@@ -105,6 +107,31 @@ enum Command {
         #[arg(long, default_value = "harness/experiments")]
         experiments: PathBuf,
     },
+    /// Runs every point of a sweep file (a base experiment and axes over its fields), resuming
+    /// from per-seed files, and writes sweep.csv, summary.md and the plots.
+    Sweep {
+        /// The sweep file (TOML).
+        sweep: PathBuf,
+        /// Runs seeds 0..N of every point instead of the file's count.
+        #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
+        seeds: Option<u32>,
+        /// Output folder [default: results/sweeps/<name>]
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Threads of a local rayon pool [default: one per core].
+        #[arg(long, value_parser = clap::value_parser!(u16).range(1..))]
+        threads: Option<u16>,
+        /// Runs only shard I of N of the (point, seed) units and writes their per-seed files;
+        /// `--merge` then writes the tables [default inside a Slurm array: its task's shard].
+        #[arg(long, value_name = "I/N", conflicts_with = "merge")]
+        shard: Option<Shard>,
+        /// Runs nothing: writes the tables and plots from the per-seed files the shards wrote,
+        /// and lists every missing (point, solver, seed) if any is missing.
+        #[arg(long)]
+        merge: bool,
+        #[command(flatten)]
+        record: RecordArgs,
+    },
     /// Recomputes the golden fixtures and lists every value that moved; --write replaces them.
     Fixtures {
         /// Rewrites the fixture files from the current code instead of checking them.
@@ -159,6 +186,8 @@ enum CliError {
     #[error(transparent)]
     Reproduce(#[from] ReproduceError),
     #[error(transparent)]
+    Sweep(#[from] SweepError),
+    #[error(transparent)]
     Fixture(#[from] FixtureError),
     #[error(
         "{0} fixture values moved (listed above); if the change is intended, run `miac fixtures \
@@ -203,7 +232,12 @@ pub fn main(registry: Registry) -> ExitCode {
     match execute(cli.command, &registry) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            if let CliError::Reproduce(ReproduceError::Incomplete { missing, .. }) = &e {
+            if let CliError::Reproduce(ReproduceError::Batch(BatchError::Incomplete {
+                missing,
+                ..
+            }))
+            | CliError::Sweep(SweepError::Batch(BatchError::Incomplete { missing, .. })) = &e
+            {
                 for unit in missing {
                     eprintln!("missing: {unit}");
                 }
@@ -264,10 +298,6 @@ fn execute(command: Command, registry: &Registry) -> Result<(), CliError> {
             shard,
             record,
         } => {
-            let shard = match shard {
-                Some(shard) => Some(shard),
-                None => Shard::from_slurm(|key| std::env::var(key).ok())?,
-            };
             let options = ReproduceOptions {
                 experiments,
                 out,
@@ -277,7 +307,7 @@ fn execute(command: Command, registry: &Registry) -> Result<(), CliError> {
                     progress,
                     ..RunOptions::default()
                 },
-                part: shard.map_or(Part::Whole, Part::Shard),
+                part: Part::of(shard)?,
             };
             let recordings = record.recordings();
             let observers: &dyn ObserveRuns = match &recordings {
@@ -302,6 +332,51 @@ fn execute(command: Command, registry: &Registry) -> Result<(), CliError> {
             };
             let done = paper::reproduce(&options, registry, &NoObservers)?;
             print_reproduction(&done, &options);
+        }
+        Command::Sweep {
+            sweep,
+            seeds,
+            out,
+            threads,
+            shard,
+            merge,
+            record,
+        } => {
+            let loaded = sweep::load_sweep(&sweep, registry, seeds)?;
+            let options = SweepOptions {
+                out: out.unwrap_or_else(|| PathBuf::from("results/sweeps").join(&loaded.name)),
+                run: RunOptions {
+                    threads: threads.map(usize::from),
+                    progress,
+                    ..RunOptions::default()
+                },
+                part: if merge { Part::Merge } else { Part::of(shard)? },
+            };
+            let seeds = loaded.seeds();
+            let points = loaded.points.len();
+            let recordings = record.recordings();
+            let observers: &dyn ObserveRuns = match &recordings {
+                Some(recordings) => recordings,
+                None => &NoObservers,
+            };
+            let done = sweep::run_sweep(loaded, &options, registry, observers)?;
+            if !done.markdown.is_empty() {
+                println!("{}", done.markdown);
+            }
+            let rollouts: usize = done.cells.iter().map(|c| c.cell.rollouts()).sum();
+            let resumed = done
+                .cells
+                .iter()
+                .fold(0, |total, c| total + c.store.resumed);
+            let seconds = done.wall_time.as_secs_f64();
+            println!(
+                "{seeds} seeds of {points} points{}, {rollouts} rollouts ({resumed} resumed from \
+                 per-seed files), in {seconds:.1} s: {:.1} seeds/s. Results in {}/",
+                options.part.suffix(),
+                seeds as f64 / seconds,
+                options.out.display()
+            );
+            print_recordings(recordings.as_ref());
         }
         Command::Fixtures {
             write,
@@ -332,10 +407,7 @@ fn print_reproduction(done: &paper::Reproduction, options: &ReproduceOptions) {
     }
     let seconds = done.wall_time.as_secs_f64();
     let counts = done.store_counts();
-    let part = match options.part {
-        Part::Shard(shard) => format!(" (shard {shard})"),
-        Part::Whole | Part::Merge => String::new(),
-    };
+    let part = options.part.suffix();
     println!(
         "{} seeds of {} cells{part}, {} rollouts ({} resumed from per-seed files), in \
          {seconds:.1} s: {:.1} seeds/s, {:.1} rollouts/s. Results in {}/",

@@ -1,10 +1,19 @@
-//! The solvers' colours, one list for every picture: the SVG plots of `miac reproduce` and of
-//! sweeps, and the recordings, give the `i`-th solver that applies to a cell the same colour, so
-//! a reader who knows BiLQR is blue in one knows it in the other. Black (white on the viewer's dark
-//! background) is kept for the truth.
+//! What every picture shares. The solvers' colours are one list: the SVG plots of `miac
+//! reproduce` and of sweeps, and the recordings, give the `i`-th solver that applies to a cell
+//! the same colour, so a reader who knows BiLQR is blue in one knows it in the other. Black
+//! (white on the viewer's dark background) is kept for the truth.
 
 use plotters::style::RGBColor;
 use plotters::style::colors::{BLUE, CYAN, GREEN, MAGENTA, RED};
+use thiserror::Error;
+
+/// A figure that plotters could not draw.
+#[derive(Debug, Error)]
+#[error("cannot draw {name}: {message}")]
+pub struct PlotError {
+    pub name: String,
+    pub message: String,
+}
 
 /// A solver's colour and the colour's name, for keys that say it in words.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -7,7 +7,7 @@
 //! | module | owns |
 //! |---|---|
 //! | [`fs`], [`serde_float`] | atomic file writes and temporary files; floats in JSON |
-//! | [`palette`] | the solvers' colours in every picture |
+//! | [`figures`] | what every picture shares: the solvers' colours |
 //! | [`streams`] | the random streams of (experiment, seed, purpose) |
 //! | [`registry`] | solver names and how each is built |
 //! | [`experiment`] | the TOML schema, checked: [`Experiment`], [`Cell`], [`Task`] |
@@ -18,8 +18,10 @@
 //! | [`writers`] | who writes a results folder: registrations, refusals, take-overs |
 //! | [`seed_files`] | per-seed result files and their fingerprint, for resuming |
 //! | [`output`] | the result files of a run: JSON, CSV, Markdown |
+//! | [`batch`] | many cells as one command: resumed, sharded or merged |
 //! | [`record`] | Rerun recordings (feature `record`) |
 //! | [`paper`] | the cells of the paper's tables, `miac reproduce`, tables and plots |
+//! | [`sweep`] | `miac sweep`: grids of experiments, their tidy table, summary and plots |
 //! | [`fixtures`] | the golden fixtures |
 //! | [`cli`] | the `miac` command, for any registry (feature `record`) |
 //! | [`prelude`] | what a planner written elsewhere needs |
@@ -40,14 +42,15 @@ pub mod prelude {
     };
 }
 
+pub mod batch;
 #[cfg(feature = "record")]
 pub mod cli;
 pub mod experiment;
+pub mod figures;
 pub mod fixtures;
 pub mod fs;
 pub mod output;
 pub mod paired;
-pub mod palette;
 pub mod paper;
 #[cfg(feature = "record")]
 pub mod record;
@@ -59,6 +62,7 @@ pub mod seed_files;
 pub mod serde_float;
 pub mod shards;
 pub mod streams;
+pub mod sweep;
 pub mod writers;
 
 pub use experiment::{

@@ -159,7 +159,7 @@ fn to_json(value: &impl Serialize) -> io::Result<String> {
         .map_err(io::Error::other)
 }
 
-fn seeds_csv(results: &ExperimentResults) -> io::Result<String> {
+pub(crate) fn seeds_csv(results: &ExperimentResults) -> io::Result<String> {
     let mut writer = csv::Writer::from_writer(Vec::new());
     for row in seed_rows(results) {
         writer.serialize(row).map_err(io::Error::other)?;

@@ -98,6 +98,17 @@ pub struct StoreCounts {
     pub corrupt: usize,
 }
 
+impl StoreCounts {
+    /// Both counts, added up.
+    pub fn add(self, other: Self) -> Self {
+        Self {
+            resumed: self.resumed + other.resumed,
+            stale: self.stale + other.stale,
+            corrupt: self.corrupt + other.corrupt,
+        }
+    }
+}
+
 impl SeedFiles {
     /// Removes the temporary files an interrupted run left in `cell_dir/seeds/*/`: those of
     /// writers that are not `live`.

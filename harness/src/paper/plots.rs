@@ -5,10 +5,10 @@
 use std::fmt::Write as _;
 
 use plotters::prelude::*;
-use thiserror::Error;
 
+pub use crate::figures::PlotError;
+use crate::figures::solver_colour;
 use crate::output::{mean_se, table_header, table_row};
-use crate::palette::solver_colour;
 use crate::run::{CellResults, ScoredSolver};
 use crate::score::{MeanSe, SeedOutcome, SeedScore};
 use crate::streams::Seed;
@@ -18,13 +18,6 @@ pub const TRACKING_STEPS: usize = 20;
 
 /// The seed the time-varying plot shows.
 pub const SHOWN_SEED: Seed = Seed(0);
-
-#[derive(Debug, Error)]
-#[error("cannot draw {name}: {message}")]
-pub struct PlotError {
-    pub name: String,
-    pub message: String,
-}
 
 /// One line, with an optional band `(x, low, high)` drawn under it.
 struct Series {

@@ -11,7 +11,7 @@ use rerun::{Color, EntityPath, RecordingStream, TimePoint};
 
 use super::layout::{Layout, Paths, Summary};
 use super::solver::row;
-use crate::palette::solver_colour;
+use crate::figures::solver_colour;
 
 /// The true parameter (black in the SVG plots; the viewer's background is dark).
 const TRUTH: [u8; 3] = [235, 235, 235];
