@@ -6,8 +6,8 @@ use nalgebra::{DMatrix, DVector, Matrix4};
 use std::f64::consts::PI;
 
 use crate::plant::{
-    Bounds, Dims, Gaussian, Plant, PlantSpec, ThirdDerivativesUnavailable, fill_zero,
-    leading_states_jacobian, observe_leading_states,
+    Bounds, Description, Dims, Gaussian, Plant, PlantSpec, Quantity, ThirdDerivativesUnavailable,
+    fill_zero, leading_states_jacobian, observe_leading_states,
 };
 
 const DT: f64 = 0.1;
@@ -22,10 +22,10 @@ const KNOWN_A: [[f64; NX]; 3] = [
 const MAX_ANGLE_OF_ATTACK: f64 = 30.0 * PI / 180.0;
 
 /// `aircraft-trim`'s process noise `W_x` (docs/spec.md §2.2).
-const TRIM_PROCESS_NOISE: [f64; NX] = [1e-3, 1e-3, 1e-4, 1e-4];
+const TRIM_PROCESS_NOISE: [f64; NX] = [1e-4, 1e-4, 1e-5, 1e-5];
 /// `aircraft-trim`'s observation noise variance on every state.
 const TRIM_OBSERVATION_NOISE: f64 = 1e-4;
-/// `aircraft-trim`'s success band, `|x[1]| ≤` this and `|x[2]| ≤` [`TRIM_ANGLE_BAND`].
+/// `aircraft-trim`'s success band: `|x[1]| ≤` this, and `|x[2]| ≤` [`TRIM_ANGLE_BAND`].
 const TRIM_BAND: f64 = 0.1;
 const TRIM_ANGLE_BAND: f64 = 5.0 * PI / 180.0;
 
@@ -99,13 +99,14 @@ impl Aircraft {
     }
 
     /// `aircraft-trim` (docs/spec.md §2.2), where MIAC can be won: the paper's dynamics and prior
-    /// with full observation, held at trim (goal `x = 0`) within a band centred on the goal,
-    /// with process and observation noise small enough for a controller that knows θ to stay in
-    /// it.
+    /// over θ with full observation, started at trim and held there (goal `x = 0`) within a band
+    /// centred on the goal, with process and observation noise small enough for a controller
+    /// that knows θ to stay in it.
     pub fn trim() -> Self {
         let mut plant = Self::new(true);
         let spec = &mut plant.spec;
         spec.name = "aircraft-trim".to_owned();
+        spec.prior.mean.rows_mut(0, NX).fill(0.0);
         spec.process_noise = DMatrix::from_diagonal(&DVector::from_row_slice(&TRIM_PROCESS_NOISE));
         spec.observation_noise = DMatrix::identity(NX, NX) * TRIM_OBSERVATION_NOISE;
         spec.goal = DVector::zeros(NX);
@@ -180,6 +181,19 @@ impl Plant for Aircraft {
 
     fn observation_hessians(&self, _x: &[f64], out: &mut [DMatrix<f64>]) {
         fill_zero(out);
+    }
+
+    /// `x[i]` and `a[i]`; `θ_A[i]` and `θ_B[i]`, the unknown first columns of `A` and `B`.
+    fn describe(&self) -> Description {
+        let mut description = Description::indexed(self.spec.dims);
+        description.parameters = (0..2 * NX)
+            .map(|k| {
+                let (column, i) = if k < NX { ("a", k) } else { ("b", k - NX) };
+                let symbol = format!("θ_{}[{i}]", column.to_uppercase());
+                Quantity::new(&format!("theta_{column}{i}"), &symbol, "")
+            })
+            .collect();
+        description
     }
 
     /// Zero: `∂f/∂s` is affine in `z = [x, θ, a]`.
