@@ -5,9 +5,12 @@ use thiserror::Error;
 
 use crate::{Aircraft, CartPole, CartPoleVariant, Plant};
 
-/// A plant family, named `domain` in an experiment file.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+/// A plant family, named `domain` in an experiment file; [`Domain::all`] lists them.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, strum::EnumIter, strum::IntoStaticStr,
+)]
 #[serde(rename_all = "kebab-case")]
+#[strum(serialize_all = "kebab-case")]
 pub enum Domain {
     /// `cartpole`, the paper's cart-pole preset (docs/spec.md §2.1).
     Cartpole,
@@ -21,8 +24,9 @@ pub enum Domain {
 }
 
 /// What the plant's observation `g(x)` shows, named `observability` in an experiment file.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, strum::IntoStaticStr)]
 #[serde(rename_all = "kebab-case")]
+#[strum(serialize_all = "kebab-case")]
 pub enum Observability {
     /// Every state is observed.
     Full,
@@ -40,6 +44,28 @@ pub struct UnknownName {
     pub given: String,
     /// The values that field may take here.
     pub known: String,
+}
+
+impl Domain {
+    /// Every domain, in the order of their declaration.
+    pub fn all() -> impl Iterator<Item = Domain> {
+        <Self as strum::IntoEnumIterator>::iter()
+    }
+
+    /// The name in experiment files, e.g. `cartpole-upright`.
+    pub fn name(self) -> &'static str {
+        self.into()
+    }
+}
+
+impl Observability {
+    /// Both, full first.
+    pub const ALL: [Observability; 2] = [Observability::Full, Observability::Partial];
+
+    /// The name in experiment files: `full` or `partial`.
+    pub fn name(self) -> &'static str {
+        self.into()
+    }
 }
 
 /// The plant of `domain` with `observability`, with its default numbers (docs/spec.md §2); an

@@ -6,7 +6,7 @@ use std::io;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use domains::{Domain, Observability, Plant, UnknownName, build_plant};
+use domains::{Observability, Plant, UnknownName};
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 use solvers::{Belief, BilqrSettings, Cost, MpcSettings, SettingsError, UncertaintyMeasure};
@@ -99,7 +99,8 @@ pub struct ParameterJump {
 pub struct Experiment {
     /// Names the output folder `results/<name>/`.
     pub name: String,
-    pub domain: Domain,
+    /// The plant's name in the registry, e.g. `cartpole`.
+    pub domain: String,
     pub observability: Observability,
     /// The solvers to run, in the order of the result files; change with [`Self::set_solvers`].
     pub solvers: Vec<String>,
@@ -118,7 +119,7 @@ pub struct Experiment {
 #[serde(deny_unknown_fields)]
 struct ExperimentFile {
     name: String,
-    domain: Domain,
+    domain: String,
     observability: Observability,
     task: Task,
     solvers: Vec<String>,
@@ -166,12 +167,12 @@ struct JumpFile {
 }
 
 impl Experiment {
-    /// Parses and checks an experiment file; solver names must be in `registry`.
+    /// Parses and checks an experiment file; its solver and plant names must be in `registry`.
     pub fn from_toml(text: &str, registry: &Registry) -> Result<Self, ConfigError> {
         let file: ExperimentFile = toml::from_str(text).map_err(|e| syntax_error(text, &e))?;
         check_name(&file.name)?;
         check_solvers(&file.solvers, registry)?;
-        let mut plant = build_plant(file.domain, file.observability)?;
+        let mut plant = registry.plants().build(&file.domain, file.observability)?;
         apply_overrides(plant.as_mut(), &file.plant)?;
         let steps = file.steps.unwrap_or(plant.spec().episode_length);
         if !(1..=MAX_STEPS).contains(&steps) {

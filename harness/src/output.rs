@@ -7,7 +7,7 @@ use std::fs;
 use std::io;
 use std::path::Path;
 
-use domains::{Domain, Observability};
+use domains::Observability;
 use serde::Serialize;
 
 use crate::experiment::{Experiment, Task, file_name_of};
@@ -96,7 +96,7 @@ fn seed_rows(results: &ExperimentResults) -> impl Iterator<Item = SeedRow<'_>> {
 #[derive(Serialize)]
 struct Header<'a> {
     experiment: &'a str,
-    domain: Domain,
+    domain: &'a str,
     observability: Observability,
     task: Task,
     steps: usize,
@@ -108,7 +108,7 @@ impl<'a> Header<'a> {
     fn new(e: &'a Experiment) -> Self {
         Self {
             experiment: &e.name,
-            domain: e.domain,
+            domain: &e.domain,
             observability: e.observability,
             task: e.cell.task,
             steps: e.cell.steps,

@@ -65,10 +65,14 @@ impl SolverEntry {
     }
 }
 
-/// The solvers an experiment file may name, in registration order.
+pub mod plants;
+
+/// The solvers an experiment file may name, in registration order, and the plants its `domain`
+/// may name: every built-in domain, and those added with [`Registry::with_plant`].
 #[derive(Clone, Default)]
 pub struct Registry {
     entries: Vec<SolverEntry>,
+    plants: plants::Plants,
 }
 
 impl Registry {
@@ -117,6 +121,23 @@ impl Registry {
 
     pub fn names(&self) -> impl Iterator<Item = &str> {
         self.entries.iter().map(|e| e.name.as_str())
+    }
+
+    /// Adds the plant `name` for an experiment file's `domain`, replacing an earlier plant of
+    /// that name: `build` makes it with its default numbers for an observability, or returns
+    /// `None` for one it does not define.
+    pub fn with_plant(
+        mut self,
+        name: &str,
+        build: impl Fn(domains::Observability) -> Option<Box<dyn Plant>> + Send + Sync + 'static,
+    ) -> Self {
+        self.plants = self.plants.with(name, build);
+        self
+    }
+
+    /// The plants an experiment file may name.
+    pub fn plants(&self) -> &plants::Plants {
+        &self.plants
     }
 }
 

@@ -74,11 +74,8 @@ fn unknown_field_is_named() {
 fn unknown_domain_lists_the_known_ones() {
     let text = quickstart().replace("domain = \"cartpole\"", "domain = \"pendulum\"");
     let expected = [
-        "domain",
-        "pendulum",
-        "`cartpole`",
-        "`cartpole-upright`",
-        "`aircraft`",
+        "domain: \"pendulum\" is not available",
+        "known: cartpole, cartpole-upright, aircraft",
     ];
     assert_refused("unknown-domain", &text, &expected);
     let text = quickstart()

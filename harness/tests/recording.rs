@@ -538,8 +538,8 @@ fn cartpole_is_drawn_from_the_true_state_and_the_belief_mean() {
     let (path, rollouts) = record_seed_zero("cartpole-drawing", &text);
     let recording = Decoded::read(&path);
     let random = rollouts["random+ekf"].as_ref().unwrap();
-    let cart = recording.temporal(&entity(&["random+ekf", "cartpole", "true", "cart"]));
-    let pole = recording.temporal(&entity(&["random+ekf", "cartpole", "true", "pole"]));
+    let cart = recording.temporal(&entity(&["random+ekf", "cartpole", "true", "boxes"]));
+    let pole = recording.temporal(&entity(&["random+ekf", "cartpole", "true", "lines"]));
     assert_eq!(cart.len(), 4);
     for t in 0..=3 {
         let (p, psi) = (random.state_at(t)[0], random.state_at(t)[1]);
@@ -547,7 +547,7 @@ fn cartpole_is_drawn_from_the_true_state_and_the_belief_mean() {
         let tip = [(p + psi.sin()) as f32, psi.cos() as f32];
         assert_eq!(pole[t].strips, [vec![[p as f32, 0.0], tip]]);
     }
-    let belief = recording.temporal(&entity(&["random+ekf", "cartpole", "belief", "cart"]));
+    let belief = recording.temporal(&entity(&["random+ekf", "cartpole", "belief", "boxes"]));
     let mean = random.final_belief.mean[0];
     assert_eq!(belief[3].centers, [[mean as f32, 0.0]]);
     // A solver that does not apply leaves its status and nothing else.
@@ -823,7 +823,12 @@ fn miac_recordings_hold_the_scorers_cost_and_success_and_lay_the_aircraft_out_in
         assert_eq!(blueprint.view(name).contents, expected, "{name}");
     }
     // No drawing of the aircraft; MPC predicts its mean but no tr(Σθθ).
-    assert!(!blueprint.views.iter().any(|v| v.name.contains("cart-pole")));
+    assert!(
+        !blueprint
+            .views
+            .iter()
+            .any(|v| v.name.ends_with(" aircraft"))
+    );
     assert!(
         blueprint
             .views

@@ -22,8 +22,8 @@ use super::layout::{Layout, Paths, Summary};
 
 /// Widths of the main area and of the side column (status, experiment, horizons).
 const COLUMN_SHARES: [f32; 2] = [3.0, 1.0];
-/// Heights of the cart-pole drawings and of the plots under them.
-const CARTPOLE_ROW_SHARES: [f32; 2] = [2.0, 3.0];
+/// Heights of the plant's drawings and of the plots under them.
+const DRAWING_ROW_SHARES: [f32; 2] = [2.0, 3.0];
 /// Heights of the status and of the tabs under it.
 const SIDE_ROW_SHARES: [f32; 2] = [1.4, 3.0];
 /// Columns of the aircraft's grids: a state or parameter group per row.
@@ -130,13 +130,13 @@ impl Applied<'_> {
         views.into_iter().flatten().collect()
     }
 
-    /// Each solver's true and believed cart-pole, one 2-D view each.
-    fn drawings(&self) -> Vec<ContainerLike> {
+    /// Each solver's true and believed plant, one 2-D view each.
+    fn drawings(&self, layout: &Layout) -> Vec<ContainerLike> {
         self.solvers
             .iter()
             .filter_map(|(s, p)| {
                 let root = &p.drawing.as_ref()?.root;
-                let name = format!("{} cart-pole", s.name);
+                let name = format!("{} {}", s.name, layout.domain);
                 Some(view_2d(name, format!("{}/**", include(root))))
             })
             .collect()
@@ -277,7 +277,7 @@ pub(super) fn dashboard(layout: &Layout, summaries: &[Summary]) -> Dashboard {
             .with_contents(["+ /experiment"])
             .into(),
     ];
-    let main: ContainerLike = if layout.labels.cartpole {
+    let main: ContainerLike = if layout.labels.drawn {
         // The drawings show the states; their plots are a tab away.
         tabs.extend(grid("states", applied.states(layout), Some(2)));
         let mut plots: Vec<ContainerLike> = applied
@@ -286,7 +286,7 @@ pub(super) fn dashboard(layout: &Layout, summaries: &[Summary]) -> Dashboard {
             .flat_map(|(_, views)| views)
             .collect();
         plots.extend(applied.scores(layout));
-        let drawings = applied.drawings();
+        let drawings = applied.drawings(layout);
         let rows: Vec<ContainerLike> = [
             (!drawings.is_empty()).then(|| Horizontal::new(drawings).into()),
             grid("estimates, inputs and plans", plots, None),
@@ -295,7 +295,7 @@ pub(super) fn dashboard(layout: &Layout, summaries: &[Summary]) -> Dashboard {
         .flatten()
         .collect();
         let shares = if rows.len() == 2 {
-            CARTPOLE_ROW_SHARES.to_vec()
+            DRAWING_ROW_SHARES.to_vec()
         } else {
             vec![1.0]
         };

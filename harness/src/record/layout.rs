@@ -1,27 +1,24 @@
 //! What a recording knows of its cell, and where everything goes: the names of the plant's
-//! quantities, the bounds and, for MIAC, the cost and success test (docs/spec.md §3, §5), and
-//! every entity path of a solver's subtree (docs/design.md, "Recordings").
+//! quantities and its time step as the plant describes them, whether it draws itself, the bounds
+//! and, for MIAC, the cost and success test (docs/spec.md §3, §5), and every entity path of a
+//! solver's subtree (docs/design.md, "Recordings").
 
 use std::sync::Arc;
 
-use domains::{Domain, Plant};
+use domains::{Plant, Quantity};
 use nalgebra::DVector;
 use rerun::{EntityPath, EntityPathPart, TimePoint, Timeline};
 use solvers::Cost;
 
 use crate::experiment::{Experiment, Task};
 
-/// Cart-pole pole length `L` (docs/spec.md §2.1), for the drawing only.
-pub(super) const POLE_LENGTH: f64 = 1.0;
-pub(super) const CART_HALF_SIZE: [f32; 2] = [0.2, 0.1];
-/// The drawing's window: at least this far either side of the cart-poles, in metres, and this
-/// far beyond the pole's reach above and below the track.
-pub(super) const WINDOW_HALF_WIDTH: f64 = 2.0;
-pub(super) const WINDOW_MARGIN: f64 = 0.3;
-
 /// What a recording needs to know of the cell.
 pub(super) struct Layout {
     pub(super) labels: Labels,
+    /// The plant, which draws itself (`Plant::sketch`).
+    pub(super) plant: Arc<dyn Plant>,
+    /// The domain's name, the root of each solver's drawing.
+    pub(super) domain: String,
     pub(super) lower: DVector<f64>,
     pub(super) upper: DVector<f64>,
     /// The experiment's solvers in its order, the order of the views.
@@ -36,46 +33,32 @@ pub(super) struct Miac {
     pub(super) plant: Arc<dyn Plant>,
 }
 
-/// Entity names (ASCII, for paths) and display names of a domain's quantities.
+/// Entity names (ASCII, for paths) and display names of the plant's quantities.
 pub(super) struct Labels {
     pub(super) states: Vec<(String, String)>,
     pub(super) thetas: Vec<(String, String)>,
-    /// The plant's `δt` in seconds (docs/spec.md §2); `PlantSpec` does not carry it.
+    /// The plant's `δt` in seconds.
     pub(super) dt: f64,
-    pub(super) cartpole: bool,
+    /// Whether the plant draws itself: then each solver has a 2-D view of it.
+    pub(super) drawn: bool,
 }
 
 impl Labels {
-    pub(super) fn of(domain: Domain) -> Self {
-        let named = |names: &[(&str, &str)]| {
-            names
+    pub(super) fn of(plant: &dyn Plant) -> Self {
+        let named = |quantities: &[Quantity]| {
+            quantities
                 .iter()
-                .map(|(path, name)| (path.to_string(), name.to_string()))
+                .map(|q| (q.key.clone(), q.label()))
                 .collect()
         };
-        let indexed = |path: &str, name: &str, n: usize| {
-            (0..n)
-                .map(|i| (format!("{path}{i}"), format!("{name}[{i}]")))
-                .collect::<Vec<_>>()
-        };
-        match domain {
-            Domain::Cartpole | Domain::CartpoleUpright => Self {
-                states: named(&[
-                    ("p", "p (m)"),
-                    ("psi", "ψ (rad)"),
-                    ("p_dot", "ṗ (m/s)"),
-                    ("psi_dot", "ψ̇ (rad/s)"),
-                ]),
-                thetas: named(&[("m_p", "m_p (kg)")]),
-                dt: 0.1,
-                cartpole: true,
-            },
-            Domain::Aircraft | Domain::AircraftTrim => Self {
-                states: indexed("x", "x", 4),
-                thetas: [indexed("theta_a", "θ_A", 4), indexed("theta_b", "θ_B", 4)].concat(),
-                dt: 0.1,
-                cartpole: false,
-            },
+        let description = plant.describe();
+        let spec = plant.spec();
+        let (mean, nx) = (spec.prior.mean.as_slice(), spec.dims.nx);
+        Self {
+            states: named(&description.states),
+            thetas: named(&description.parameters),
+            dt: spec.time_step,
+            drawn: plant.sketch(&mean[..nx], &mean[nx..]).is_some(),
         }
     }
 }
@@ -85,7 +68,9 @@ impl Layout {
         let cell = &experiment.cell;
         let spec = cell.plant.spec();
         Self {
-            labels: Labels::of(experiment.domain),
+            labels: Labels::of(cell.plant.as_ref()),
+            plant: Arc::clone(&cell.plant),
+            domain: experiment.domain.clone(),
             lower: spec.bounds.lower.clone(),
             upper: spec.bounds.upper.clone(),
             solvers: experiment.solvers.clone(),
@@ -105,11 +90,12 @@ impl Layout {
     }
 }
 
+/// A plant's drawing (`Plant::sketch`), true and believed: its boxes and its lines.
 pub(super) struct Drawing {
-    pub(super) true_cart: EntityPath,
-    pub(super) true_pole: EntityPath,
-    pub(super) belief_cart: EntityPath,
-    pub(super) belief_pole: EntityPath,
+    pub(super) true_boxes: EntityPath,
+    pub(super) true_lines: EntityPath,
+    pub(super) belief_boxes: EntityPath,
+    pub(super) belief_lines: EntityPath,
     /// Per step, the window the drawing is framed by and the stretch of track in it, with a
     /// tick every metre.
     pub(super) track: EntityPath,
@@ -167,13 +153,16 @@ impl Paths {
             predicted_states: at(&["plan", "predicted", "state"]),
             predicted_thetas: at(&["plan", "predicted", "theta"]),
             predicted_trace: at(&["plan", "predicted", "theta_trace"]),
-            drawing: labels.cartpole.then(|| Drawing {
-                true_cart: at(&["cartpole", "true", "cart"]),
-                true_pole: at(&["cartpole", "true", "pole"]),
-                belief_cart: at(&["cartpole", "belief", "cart"]),
-                belief_pole: at(&["cartpole", "belief", "pole"]),
-                track: at(&["cartpole", "track"]),
-                root: at(&["cartpole"]),
+            drawing: labels.drawn.then(|| {
+                let root = layout.domain.as_str();
+                Drawing {
+                    true_boxes: at(&[root, "true", "boxes"]),
+                    true_lines: at(&[root, "true", "lines"]),
+                    belief_boxes: at(&[root, "belief", "boxes"]),
+                    belief_lines: at(&[root, "belief", "lines"]),
+                    track: at(&[root, "track"]),
+                    root: at(&[root]),
+                }
             }),
             status: at(&["status"]),
         }
@@ -247,21 +236,18 @@ impl Summary {
 
 #[cfg(test)]
 mod tests {
-    use domains::{Observability, build_plant};
+    use crate::Registry;
 
     use super::*;
 
     #[test]
     fn labels_name_every_state_and_parameter_of_every_plant() {
-        for (domain, observability) in [
-            (Domain::Cartpole, Observability::Full),
-            (Domain::CartpoleUpright, Observability::Full),
-            (Domain::Aircraft, Observability::Partial),
-        ] {
-            let dims = build_plant(domain, observability).unwrap().spec().dims;
-            let labels = Labels::of(domain);
-            assert_eq!(labels.states.len(), dims.nx, "{domain:?}");
-            assert_eq!(labels.thetas.len(), dims.ntheta, "{domain:?}");
+        for (domain, plant) in Registry::builtin().plants().every_plant() {
+            let dims = plant.spec().dims;
+            let labels = Labels::of(plant.as_ref());
+            assert_eq!(labels.states.len(), dims.nx, "{domain}");
+            assert_eq!(labels.thetas.len(), dims.ntheta, "{domain}");
+            assert_eq!(labels.drawn, domain.starts_with("cartpole"), "{domain}");
         }
     }
 }

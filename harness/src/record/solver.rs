@@ -5,15 +5,14 @@
 
 use std::sync::Mutex;
 
+use domains::Sketch;
 use nalgebra::DVector;
 use rerun::archetypes::{Boxes2D, LineStrips2D, Scalars, TextDocument, TextLog};
 use rerun::log::PendingRow;
 use rerun::{AsComponents, EntityPath, RecordingStream, TimePoint};
 use solvers::{Belief, Plan, PlanReport};
 
-use super::layout::{
-    CART_HALF_SIZE, Layout, POLE_LENGTH, Paths, Summary, WINDOW_HALF_WIDTH, WINDOW_MARGIN,
-};
+use super::layout::{Layout, Paths, Summary};
 use crate::experiment::file_name_of;
 use crate::registry::NotApplicable;
 use crate::rollout::{Rollout, RolloutObserver, StepRecord};
@@ -41,45 +40,53 @@ pub(super) fn row(
     stream.record_row(path.clone(), row, false);
 }
 
-/// Cart at `(p, 0)`, pole to `(p + L sin ψ, L cos ψ)`: Rerun's 2-D views point y down, so
-/// `ψ = 0` hangs below the cart and `ψ = π` stands above it.
-fn cartpole((p, psi): (f64, f64)) -> (Boxes2D, LineStrips2D) {
-    let pivot = [p as f32, 0.0];
-    let tip = [
-        (p + POLE_LENGTH * psi.sin()) as f32,
-        (POLE_LENGTH * psi.cos()) as f32,
-    ];
-    let cart = Boxes2D::from_centers_and_half_sizes([pivot], [CART_HALF_SIZE]);
-    (cart, LineStrips2D::new([[pivot, tip]]))
+/// A point of a sketch (metres, `y` up) in Rerun's 2-D view, whose `y` points down.
+fn on_screen([x, y]: [f64; 2]) -> [f32; 2] {
+    [x as f32, -y as f32]
 }
 
-/// The window that frames the true and the believed cart-pole at one step, as its first strip
-/// (the styling makes it invisible: a 2-D view frames what it holds), then the track across it
-/// and a tick every metre, which show the cart move while the window follows it.
-fn track(cartpoles: [(f64, f64); 2]) -> LineStrips2D {
-    let reach = cartpoles
+/// The boxes and the lines of one drawing of the plant.
+fn shapes(sketch: &Sketch) -> (Boxes2D, LineStrips2D) {
+    let centres = sketch.boxes.iter().map(|(centre, _)| on_screen(*centre));
+    let half_sizes = sketch
+        .boxes
         .iter()
-        .flat_map(|&(p, psi)| [p, p + POLE_LENGTH * psi.sin()]);
-    let (low, high) = reach
-        .filter(|x| x.is_finite())
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), x| {
-            (l.min(x), h.max(x))
-        });
-    let (low, high) = if low <= high { (low, high) } else { (0.0, 0.0) };
-    let centre = 0.5 * (low + high);
-    let half =
-        WINDOW_HALF_WIDTH.max(0.5 * (high - low) + WINDOW_MARGIN + f64::from(CART_HALF_SIZE[0]));
-    let (x0, x1) = (centre - half, centre + half);
-    let y = (POLE_LENGTH + WINDOW_MARGIN) as f32;
-    let (l, r) = (x0 as f32, x1 as f32);
-    let mut strips = vec![
-        vec![[l, -y], [r, -y], [r, y], [l, y], [l, -y]],
-        vec![[l, 0.0], [r, 0.0]],
-    ];
-    // A long excursion does not draw ten thousand ticks.
-    if half < 100.0 {
-        let ticks = (x0.ceil() as i64)..=(x1.floor() as i64);
-        strips.extend(ticks.map(|k| vec![[k as f32, 0.0], [k as f32, 0.15]]));
+        .map(|(_, [w, h])| [*w as f32, *h as f32]);
+    let boxes = Boxes2D::from_centers_and_half_sizes(centres, half_sizes);
+    let lines = sketch
+        .lines
+        .iter()
+        .map(|line| line.iter().map(|p| on_screen(*p)).collect::<Vec<_>>());
+    (boxes, LineStrips2D::new(lines))
+}
+
+/// The window that frames the true and the believed plant at one step, the union of their
+/// windows, as its first strip (the styling makes it invisible: a 2-D view frames what it
+/// holds), then the track across it and a tick every metre, if the plant has one.
+fn frame(sketches: [&Sketch; 2]) -> LineStrips2D {
+    let finite = |v: f64| if v.is_finite() { v } else { 0.0 };
+    let [[x0, y0], [x1, y1]] = sketches.iter().fold(
+        [[f64::INFINITY; 2], [f64::NEG_INFINITY; 2]],
+        |[low, high], s| {
+            let [l, h] = s.window.map(|p| p.map(finite));
+            [
+                [low[0].min(l[0]), low[1].min(l[1])],
+                [high[0].max(h[0]), high[1].max(h[1])],
+            ]
+        },
+    );
+    let corners = [[x0, y0], [x1, y0], [x1, y1], [x0, y1], [x0, y0]];
+    let mut strips = vec![corners.map(on_screen).to_vec()];
+    if let Some(height) = sketches[0].track {
+        strips.push(vec![on_screen([x0, height]), on_screen([x1, height])]);
+        // A long excursion does not draw ten thousand ticks.
+        if x1 - x0 < 200.0 {
+            let ticks = (x0.ceil() as i64)..=(x1.floor() as i64);
+            strips.extend(ticks.map(|k| {
+                let k = k as f64;
+                vec![on_screen([k, height]), on_screen([k, height - 0.15])]
+            }));
+        }
     }
     LineStrips2D::new(strips)
 }
@@ -133,15 +140,19 @@ impl<'s> SolverRecorder<'s> {
             self.summary.log_p = true;
         }
         if let Some(drawing) = &self.paths.drawing {
-            let truth = (slice.state[0], slice.state[1]);
-            let belief = (slice.mean[0], slice.mean[1]);
-            let (cart, pole) = cartpole(truth);
-            self.log(&drawing.true_cart, at, &cart);
-            self.log(&drawing.true_pole, at, &pole);
-            let (cart, pole) = cartpole(belief);
-            self.log(&drawing.belief_cart, at, &cart);
-            self.log(&drawing.belief_pole, at, &pole);
-            self.log(&drawing.track, at, &track([truth, belief]));
+            let plant = &self.layout.plant;
+            let nx = slice.state.len();
+            let truth = plant.sketch(slice.state, slice.theta);
+            let belief = plant.sketch(&slice.mean[..nx], &slice.mean[nx..]);
+            if let (Some(truth), Some(belief)) = (truth, belief) {
+                let (boxes, lines) = shapes(&truth);
+                self.log(&drawing.true_boxes, at, &boxes);
+                self.log(&drawing.true_lines, at, &lines);
+                let (boxes, lines) = shapes(&belief);
+                self.log(&drawing.belief_boxes, at, &boxes);
+                self.log(&drawing.belief_lines, at, &lines);
+                self.log(&drawing.track, at, &frame([&truth, &belief]));
+            }
         }
     }
 

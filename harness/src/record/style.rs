@@ -146,21 +146,21 @@ pub(super) fn log_solver_style(
         );
     }
     if let Some(drawing) = &paths.drawing {
-        for (cart, pole, colour) in [
-            (&drawing.true_cart, &drawing.true_pole, pen.full()),
+        for (boxes, lines, colour) in [
+            (&drawing.true_boxes, &drawing.true_lines, pen.full()),
             (
-                &drawing.belief_cart,
-                &drawing.belief_pole,
+                &drawing.belief_boxes,
+                &drawing.belief_lines,
                 pen.faded(BELIEF_ALPHA),
             ),
         ] {
             row(
                 stream,
-                cart,
+                boxes,
                 &fixed,
                 &Boxes2D::update_fields().with_colors([colour]),
             );
-            row(stream, pole, &fixed, &strip_style(colour, 3.0));
+            row(stream, lines, &fixed, &strip_style(colour, 3.0));
         }
         // The window (first strip) unseen, the track and its ticks after it in grey: a colour
         // list shorter than the strips repeats its last entry.
