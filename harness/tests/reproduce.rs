@@ -4,13 +4,12 @@
 
 mod common;
 
-use std::collections::BTreeMap;
 use std::fs;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::time::{Duration, Instant};
 
-use common::scratch_dir;
+use common::{assert_same_results, scratch_dir, tree};
 
 const SEEDS: &str = "3";
 
@@ -35,35 +34,6 @@ fn reproduce(experiments: &Path, out: &Path, threads: &str) -> String {
     let stderr = String::from_utf8_lossy(&stderr).into_owned();
     assert!(status.success(), "{stderr}");
     stderr
-}
-
-/// Every file below `dir` but the timing files, by path relative to `dir`.
-fn tree(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
-    fn walk(root: &Path, dir: &Path, files: &mut BTreeMap<PathBuf, Vec<u8>>) {
-        for entry in fs::read_dir(dir).unwrap() {
-            let path = entry.unwrap().path();
-            if path.is_dir() {
-                walk(root, &path, files);
-            } else if path.file_name().unwrap() != "timings.json" {
-                let relative = path.strip_prefix(root).unwrap().to_owned();
-                files.insert(relative, fs::read(&path).unwrap());
-            }
-        }
-    }
-    let mut files = BTreeMap::new();
-    walk(dir, dir, &mut files);
-    files
-}
-
-fn assert_same_results(expected: &Path, got: &Path) {
-    let (expected, got) = (tree(expected), tree(got));
-    let differing: Vec<String> = expected
-        .keys()
-        .chain(got.keys())
-        .filter(|path| expected.get(*path) != got.get(*path))
-        .map(|path| path.display().to_string())
-        .collect();
-    assert!(differing.is_empty(), "files that differ: {differing:?}");
 }
 
 #[test]

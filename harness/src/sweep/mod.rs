@@ -183,8 +183,12 @@ pub fn load_sweep(
         if let Some(seeds) = file.seeds {
             set("seeds", toml_edit::value(i64::from(seeds)));
         }
-        let mut experiment = Experiment::from_toml(&document.to_string(), registry)
-            .map_err(|e: ConfigError| e.to_string())?;
+        // A syntax error's line is one of the rewritten base, which the user never saw.
+        let mut experiment =
+            Experiment::from_toml(&document.to_string(), registry).map_err(|e| match e {
+                ConfigError::Syntax { message, .. } => message,
+                other => other.to_string(),
+            })?;
         if let Some(seeds) = seeds {
             experiment.set_seeds(seeds).map_err(|e| e.to_string())?;
         }

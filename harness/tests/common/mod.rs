@@ -2,7 +2,9 @@
 //! docs/spec.md §3, written as TOML so that every test also goes through the loader.
 #![allow(dead_code)] // each test file uses a different part
 
-use std::path::PathBuf;
+use std::collections::BTreeMap;
+use std::fs;
+use std::path::{Path, PathBuf};
 
 use harness::solvers::{Plan, PlanReport, Termination};
 use harness::{Experiment, NoObserver, Registry, Rollout, Seed, rollout};
@@ -97,4 +99,33 @@ pub fn rollout_of(e: &Experiment, registry: &Registry, solver: &str, seed: u32) 
         &mut NoObserver,
     )
     .unwrap()
+}
+
+/// Every file below `dir` but the timing files (wall times), by path relative to `dir`.
+pub fn tree(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
+    fn walk(root: &Path, dir: &Path, files: &mut BTreeMap<PathBuf, Vec<u8>>) {
+        for entry in fs::read_dir(dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.is_dir() {
+                walk(root, &path, files);
+            } else if path.file_name().unwrap() != "timings.json" {
+                let relative = path.strip_prefix(root).unwrap().to_owned();
+                files.insert(relative, fs::read(&path).unwrap());
+            }
+        }
+    }
+    let mut files = BTreeMap::new();
+    walk(dir, dir, &mut files);
+    files
+}
+
+pub fn assert_same_results(expected: &Path, got: &Path) {
+    let (expected, got) = (tree(expected), tree(got));
+    let differing: Vec<String> = expected
+        .keys()
+        .chain(got.keys())
+        .filter(|path| expected.get(*path) != got.get(*path))
+        .map(|path| path.display().to_string())
+        .collect();
+    assert!(differing.is_empty(), "files that differ: {differing:?}");
 }
