@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # CI's Slurm test: a one-node Slurm cluster on 127.0.0.1 runs `miac reproduce --seeds 4` as an
-# 8-task array through slurm/submit.sh, with the dependent merge job, and the merged folder must
-# hold the bytes of a local `miac reproduce --seeds 4`, every file but the timings.json files,
-# which hold wall times (harness/tests/reproduce.rs leaves out the same).
+# 8-task array through slurm/submit.sh, with the dependent merge job, then a sweep of three points
+# as a 3-task array, and each merged folder must hold the bytes of a local run, every file but the
+# timings.json files, which hold wall times (harness/tests/reproduce.rs leaves out the same).
 #
 # It installs Debian's Slurm and MUNGE (slurmctld slurmd slurm-client munge) if they are missing,
 # then starts munged, slurmctld and slurmd as root without systemd, each with its configuration,
@@ -206,6 +206,39 @@ start_daemons() {
     fi
 }
 
+# submit NAME SHARDS SUBMIT_ARGS...: slurm/submit.sh --wait with SUBMIT_ARGS, then checks that
+# NAME's SHARDS task logs name shards 1/SHARDS … SHARDS/SHARDS, once each.
+submit() {
+    local name=$1 count=$2 t0 logs shards expected
+    shift 2
+    t0=$(date +%s.%N)
+    MIAC=$dir/miac MIAC_SLURM_DIR=$dir/jobs slurm/submit.sh --wait --cpus-per-task=1 \
+        --time=00:10:00 "$@" >"$dir/logs/submit-$name.out" 2>&1 || {
+        cat "$dir/logs/submit-$name.out" >&2
+        tail -n 3 "$dir"/jobs/miac-"$name"-*.out >&2 || true
+        fail "the $name array or its merge job failed; job logs in $dir/jobs/"
+    }
+    say "$name: array of $count shards and the merge job in $(seconds_since "$t0") s"
+    logs=("$dir"/jobs/miac-"$name"-*_*.out)
+    shards=$(grep -ho '(shard [0-9]*/[0-9]*)' "${logs[@]}" | sort -V | tr '\n' ' ')
+    expected=$(for ((i = 1; i <= count; i++)); do printf '(shard %d/%d) ' "$i" "$count"; done)
+    [[ ${#logs[@]} == "$count" && $shards == "$expected" ]] ||
+        fail "$name: expected $count task logs with shards 1/$count … $count/$count," \
+            "found ${#logs[@]}: $shards"
+}
+
+# same_files LOCAL MERGED: every file but timings.json (wall times) byte for byte; prints the count.
+same_files() {
+    local local=$1 merged=$2 timings differing
+    timings=$(find "$local" -name timings.json | wc -l)
+    ((timings > 0)) || fail "the local run into $local wrote no timings.json"
+    [[ $(find "$merged" -name timings.json | wc -l) == "$timings" ]] ||
+        fail "$merged lacks timings.json files"
+    differing=$(diff -rq --exclude=timings.json "$local" "$merged") || true
+    [[ -z $differing ]] || fail "$merged differs from the local run:"$'\n'"$differing"
+    find "$local" -type f ! -name timings.json | wc -l
+}
+
 run_test() {
     trap stop_daemons EXIT
     trap 'exit 130' INT TERM
@@ -215,51 +248,46 @@ run_test() {
     [[ $address == 127.* ]] || fail "host name $host resolves to ${address:-nothing}, not 127.x"
     stop_leftovers
     write_configuration
-    # One copy of the executable for the jobs and the local run: the per-seed files hold a hash
+    # One copy of the executable for the jobs and the local runs: the per-seed files hold a hash
     # of it, and a rebuild of $miac during the test must change nothing.
     cp "$miac" "$dir/miac"
     # The same for the experiment files, which an edit of the work tree must not change halfway.
     cp -r harness/experiments "$dir/experiments"
     start_daemons
 
-    local t0 out=$dir/slurm-results local=$dir/local-results
-    t0=$(date +%s.%N)
-    local args=(--seeds "$seeds" --experiments "$dir/experiments")
-    MIAC=$dir/miac MIAC_SLURM_DIR=$dir/jobs slurm/submit.sh --wait --array="$array" \
-        --cpus-per-task=1 --time=00:10:00 reproduce "${args[@]}" --out "$out" \
-        >"$dir/logs/submit.out" 2>&1 || {
-        cat "$dir/logs/submit.out" >&2
-        tail -n 3 "$dir"/jobs/*.out >&2 || true
-        fail "the array or the merge job failed; job logs in $dir/jobs/"
-    }
-    say "array of 8 shards and the merge job in $(seconds_since "$t0") s"
-
-    # Every task ran its own shard, the one its array index gives.
-    local logs shards expected
-    logs=("$dir"/jobs/miac-reproduce-*_*.out)
-    shards=$(grep -ho '(shard [0-9]*/[0-9]*)' "${logs[@]}" | sort -V | tr '\n' ' ')
-    expected=$(for i in {1..8}; do printf '(shard %d/8) ' "$i"; done)
-    [[ ${#logs[@]} == 8 && $shards == "$expected" ]] ||
-        fail "expected 8 task logs with shards 1/8 … 8/8, found ${#logs[@]}: $shards"
+    local args=(--seeds "$seeds" --experiments "$dir/experiments") t0 reproduced swept
+    submit reproduce 8 --array="$array" reproduce "${args[@]}" --out "$dir/slurm-reproduce"
     grep -q '^| ' "$dir"/jobs/miac-reproduce-merge-*.out || fail "the merge printed no table"
-
     t0=$(date +%s.%N)
-    "$dir/miac" reproduce "${args[@]}" --out "$local" >/dev/null 2>"$dir/logs/local.err" ||
-        fail "the local run failed: $(tail -n 1 "$dir/logs/local.err")"
+    "$dir/miac" reproduce "${args[@]}" --out "$dir/local-reproduce" >/dev/null \
+        2>"$dir/logs/local-reproduce.err" ||
+        fail "the local reproduce failed: $(tail -n 1 "$dir/logs/local-reproduce.err")"
     say "local miac reproduce --seeds $seeds in $(seconds_since "$t0") s"
+    reproduced=$(same_files "$dir/local-reproduce" "$dir/slurm-reproduce")
+    ((reproduced > 100)) || fail "only $reproduced files of reproduce compared"
 
-    local timings same differing
-    timings=$(find "$local" -name timings.json | wc -l)
-    ((timings > 0)) || fail "the local run wrote no timings.json"
-    [[ $(find "$out" -name timings.json | wc -l) == "$timings" ]] ||
-        fail "the merged folder lacks timings.json files"
-    differing=$(diff -rq --exclude=timings.json "$local" "$out") || true
-    [[ -z $differing ]] || fail "the merged folder differs from the local run:"$'\n'"$differing"
-    same=$(find "$local" -type f ! -name timings.json | wc -l)
-    ((same > 100)) || fail "only $same files compared"
+    # A sweep of three points on slurm/sweep.sbatch, a 3-task array.
+    cat >"$dir/ci-sweep.toml" <<EOF
+name = "ci"
+base = "experiments/table1/cartpole-full.toml"
+solvers = ["bilqr", "random+ekf"]
+seeds = 3
+[grid]
+"cost.lambda_theta" = [0.1, 1, 10]
+EOF
+    submit sweep 3 --array=1-3 sweep "$dir/ci-sweep.toml" --out "$dir/slurm-sweep"
+    t0=$(date +%s.%N)
+    "$dir/miac" sweep "$dir/ci-sweep.toml" --out "$dir/local-sweep" >/dev/null \
+        2>"$dir/logs/local-sweep.err" ||
+        fail "the local sweep failed: $(tail -n 1 "$dir/logs/local-sweep.err")"
+    say "local miac sweep in $(seconds_since "$t0") s"
+    swept=$(same_files "$dir/local-sweep" "$dir/slurm-sweep")
+    [[ -s $dir/slurm-sweep/sweep.csv ]] || fail "the sweep's merge wrote no sweep.csv"
+
     stop_daemons
-    say "passed in $(seconds_since "$MIAC_SLURM_CI_STARTED") s: $same files byte-identical to a" \
-        "local run ($timings timings.json files, wall times, not compared); daemons stopped"
+    say "passed in $(seconds_since "$MIAC_SLURM_CI_STARTED") s: the merged folders hold the" \
+        "bytes of local runs, $reproduced files of reproduce and $swept of the sweep" \
+        "(timings.json, wall times, not compared); daemons stopped"
 }
 
 if [[ ${1:-} == --in-namespace ]]; then

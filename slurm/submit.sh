@@ -49,6 +49,7 @@ done
 (($#)) || die "$usage"
 command=$1
 shift
+task_args=("$@")
 case $command in
 reproduce) merge_command=(merge) ;;
 sweep)
@@ -60,8 +61,8 @@ sweep)
 *) die "the command is reproduce or sweep, not ${command@Q}; $usage" ;;
 esac
 
-# The merge takes what says which units there are and where their files are; the tasks take the
-# rest as well (threads, recordings).
+# The merge takes what says which units there are and where their files are; the tasks take
+# every argument (threads, recordings).
 args=("$@")
 for ((i = 0; i < ${#args[@]}; i++)); do
     arg=${args[i]}
@@ -89,9 +90,9 @@ if [[ ! -x $bin ]]; then
 fi
 
 array_job=$(sbatch --parsable --chdir="$PWD" --output="$jobs_dir/%x-%A_%a.out" \
-    "${array_options[@]}" "$here/$command.sbatch" "$bin" "$@")
+    "${array_options[@]}" "$here/$command.sbatch" "$bin" "${task_args[@]}")
 array_job=${array_job%%;*}
-echo "array job $array_job: the shards of miac $command $*; logs in $jobs_dir/"
+echo "array job $array_job: the shards of miac $command ${task_args[*]}; logs in $jobs_dir/"
 merge=(sbatch --chdir="$PWD" --output="$jobs_dir/%x-%j.out" --job-name="miac-$command-merge"
     --dependency="afterok:$array_job" --kill-on-invalid-dep=yes "${merge_options[@]}")
 merge_script=("$here/merge.sbatch" "$bin" "${merge_command[@]}")
