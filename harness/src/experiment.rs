@@ -15,7 +15,7 @@ use thiserror::Error;
 use crate::registry::{
     NotApplicable, PlannerSettings, Registry, Solver, SolverContext, SolverEntry,
 };
-use crate::streams::StreamKey;
+use crate::streams::{Seed, SeedStreams, StreamKey};
 
 /// SysID scores the final belief; MIAC also scores the realised cost and success (docs/spec.md §5).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -61,16 +61,36 @@ pub struct Cell {
 }
 
 impl Cell {
-    /// `solver` as every rollout of this cell starts it, from the plant's prior; `Err` if it
-    /// does not apply to the cell.
+    /// The true initial state and parameters of `seed`, drawn from the plant's prior with the
+    /// seed's truth stream (docs/spec.md §7): the same for every solver.
+    pub fn truth(&self, seed: Seed) -> (DVector<f64>, DVector<f64>) {
+        let mut streams = SeedStreams::new(&self.streams, seed);
+        self.plant.sample_truth(&mut streams.truth)
+    }
+
+    /// `solver` as the rollout of seed 0 starts it; `Err` if it does not apply to the cell, which
+    /// does not depend on the seed.
     pub fn build_solver(&self, solver: &SolverEntry) -> Result<Solver, NotApplicable> {
+        self.build_solver_for(solver, Seed(0))
+    }
+
+    /// `solver` as the rollout of `seed` starts it, from the plant's prior; `Err` if it does not
+    /// apply to the cell. An oracle also gets the seed's true θ when it is constant in a MIAC cell.
+    pub fn build_solver_for(
+        &self,
+        solver: &SolverEntry,
+        seed: Seed,
+    ) -> Result<Solver, NotApplicable> {
         let spec = self.plant.spec();
         let prior = Belief::from_prior(&spec.prior, spec.dims.nx);
+        let (_, theta) = self.truth(seed);
+        let theta_constant = self.task == Task::Miac && self.parameter_jumps.is_empty();
         solver.build(&SolverContext {
             plant: &self.plant,
             cost: &self.cost,
             settings: &self.settings,
             prior: &prior,
+            true_theta: theta_constant.then_some(&theta),
         })
     }
 }

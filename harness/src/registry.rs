@@ -5,6 +5,7 @@
 use std::sync::Arc;
 
 use domains::{Plant, UnknownName};
+use nalgebra::DVector;
 use solvers::{
     Belief, Bilqr, BilqrSettings, Cost, Ekf, Estimator, Mpc, MpcSettings, Planner, RandomPlanner,
     Regression,
@@ -19,12 +20,16 @@ pub struct PlannerSettings {
 }
 
 /// What a constructor may read: the plant after the experiment's overrides, the task's cost, the
-/// planner settings and the prior belief every rollout starts from.
+/// planner settings, the prior belief every rollout starts from, and for an oracle the seed's
+/// true parameters.
 pub struct SolverContext<'a> {
     pub plant: &'a Arc<dyn Plant>,
     pub cost: &'a Cost,
     pub settings: &'a PlannerSettings,
     pub prior: &'a Belief,
+    /// The seed's true θ, which stays constant over its episode, in a MIAC cell; `None` in a
+    /// SysID cell or one whose θ jumps. Only an oracle reads it (docs/spec.md §4 "Oracle").
+    pub true_theta: Option<&'a DVector<f64>>,
 }
 
 /// A solver that does not apply to a cell (e.g. regression under partial observation); tables
@@ -37,6 +42,9 @@ pub type BuildPlanner =
     dyn Fn(&SolverContext<'_>) -> Result<Box<dyn Planner>, NotApplicable> + Send + Sync;
 pub type BuildEstimator =
     dyn Fn(&SolverContext<'_>) -> Result<Box<dyn Estimator>, NotApplicable> + Send + Sync;
+
+/// The oracle: MPC with the EKF that knows the true θ (docs/spec.md §4 "Oracle").
+pub const ORACLE: &str = "mpc+oracle";
 
 /// A planner and an estimator, fresh for one rollout.
 pub struct Solver {
@@ -84,6 +92,7 @@ impl Registry {
             .with("regression", random, regression)
             .with("mpc+ekf", mpc, ekf)
             .with("mpc+regression", mpc, regression)
+            .with(ORACLE, mpc, ekf_knowing_theta)
     }
 
     /// Adds `name`, replacing an earlier solver of that name.
@@ -153,6 +162,33 @@ pub fn ekf(context: &SolverContext<'_>) -> Result<Box<dyn Estimator>, NotApplica
     Ok(Box::new(Ekf::new(
         Arc::clone(context.plant),
         context.prior.clone(),
+    )))
+}
+
+/// The joint EKF started from the prior with θ known: `μθ` the true θ, `Σθθ` and its cross terms
+/// zero (docs/spec.md §4 "Oracle"). It estimates the state from the same observations as every
+/// other EKF, and θ stays exact. Only for a MIAC cell whose true θ is constant and whose filter
+/// assumes it constant (`W_θ = 0`).
+pub fn ekf_knowing_theta(context: &SolverContext<'_>) -> Result<Box<dyn Estimator>, NotApplicable> {
+    let Some(theta) = context.true_theta else {
+        return Err(NotApplicable(
+            "the oracle needs a MIAC cell whose true θ stays constant".into(),
+        ));
+    };
+    if context
+        .plant
+        .spec()
+        .parameter_noise
+        .iter()
+        .any(|w| *w != 0.0)
+    {
+        return Err(NotApplicable(
+            "the oracle knows θ, which W_θ ≠ 0 would let drift".into(),
+        ));
+    }
+    Ok(Box::new(Ekf::new(
+        Arc::clone(context.plant),
+        context.prior.clone().knowing_theta(theta.as_slice()),
     )))
 }
 

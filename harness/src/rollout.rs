@@ -7,7 +7,9 @@ use std::time::{Duration, Instant};
 use domains::{Gaussian, Plant, sample_gaussian};
 use nalgebra::DVector;
 use serde::{Deserialize, Serialize};
-use solvers::{Belief, Estimator, EstimatorError, Plan, PlanError, Planner, Termination};
+use solvers::{
+    Belief, Estimator, EstimatorError, Plan, PlanError, Planner, Termination, is_positive_definite,
+};
 use thiserror::Error;
 
 use crate::experiment::Cell;
@@ -139,7 +141,7 @@ pub fn rollout(
     observer: &mut dyn RolloutObserver,
 ) -> Result<Rollout, NotApplicable> {
     let outcome = cell
-        .build_solver(solver)
+        .build_solver_for(solver, seed)
         .map(|built| run_episode(cell, built, seed, observer));
     observer.on_end(&outcome);
     outcome
@@ -156,7 +158,7 @@ fn run_episode(
         mut estimator,
     } = solver;
     let mut streams = SeedStreams::new(&cell.streams, seed);
-    let (initial_state, initial_theta) = cell.plant.sample_truth(&mut streams.truth);
+    let (initial_state, initial_theta) = cell.truth(seed);
     let mut rollout = Rollout {
         seed,
         max_abs_state: max_abs(&initial_state),
@@ -275,12 +277,13 @@ fn check_action(plant: &dyn Plant, action: &DVector<f64>) -> Result<(), FailureK
     Ok(())
 }
 
-/// docs/spec.md §1's failure test, applied to any estimator.
+/// docs/spec.md §1's failure test, applied to any estimator; components known exactly (the
+/// oracle's θ) are left out of the definiteness test.
 fn check_belief(belief: &Belief) -> Result<(), FailureKind> {
     if !belief.is_finite() {
         return Err(FailureKind::NonFiniteBelief);
     }
-    if belief.cov.clone().cholesky().is_none() {
+    if !is_positive_definite(&belief.cov) {
         return Err(FailureKind::CovarianceNotPositiveDefinite);
     }
     Ok(())

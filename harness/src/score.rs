@@ -20,11 +20,12 @@ pub const DIVERGENCE_THRESHOLD: f64 = 1e6;
 /// The metrics of a seed that ran all its steps.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct FinalMetrics {
-    #[serde(with = "float")]
-    pub theta_trace: f64,
-    /// `log N(θ_true; μθ, Σθθ)` at the final step.
-    #[serde(with = "float")]
-    pub log_density: f64,
+    /// `tr(Σθθ)` at the final step; `None` when the estimator knows θ (the oracle).
+    #[serde(with = "float::option")]
+    pub theta_trace: Option<f64>,
+    /// `log N(θ_true; μθ, Σθθ)` at the final step; `None` when the estimator knows θ.
+    #[serde(with = "float::option")]
+    pub log_density: Option<f64>,
     /// MIAC: mean of `(x_t − x_goal)ᵀ Q (x_t − x_goal) + a_tᵀ R a_t` over the steps, `x_t` the
     /// true state `a_t` was applied in.
     #[serde(with = "float::option")]
@@ -111,8 +112,10 @@ pub fn score_rollout(cell: &Cell, rollout: &Rollout) -> SeedScore {
 
 fn final_metrics(cell: &Cell, rollout: &Rollout) -> SeedOutcome {
     let belief = &rollout.final_belief;
+    let knows_theta = belief.knows_theta();
     let log_density = match belief.theta_log_density(rollout.final_theta().as_slice()) {
-        Ok(value) => value,
+        _ if knows_theta => None,
+        Ok(value) => Some(value),
         Err(_) => {
             return SeedOutcome::Failed(Failure {
                 step: rollout.steps.len(),
@@ -141,7 +144,7 @@ fn final_metrics(cell: &Cell, rollout: &Rollout) -> SeedOutcome {
         })
         .flatten();
     SeedOutcome::Completed(FinalMetrics {
-        theta_trace: belief.theta_trace(),
+        theta_trace: (!knows_theta).then(|| belief.theta_trace()),
         log_density,
         cost,
         success,
@@ -192,8 +195,8 @@ impl Metric {
 
     pub fn value(self, metrics: &FinalMetrics) -> Option<f64> {
         match self {
-            Metric::ThetaTrace => Some(metrics.theta_trace),
-            Metric::LogDensity => Some(metrics.log_density),
+            Metric::ThetaTrace => metrics.theta_trace,
+            Metric::LogDensity => metrics.log_density,
             Metric::Cost => metrics.cost,
             Metric::Success => metrics.success,
         }

@@ -27,7 +27,7 @@ fn bilqr_identifies_aircraft_better_than_random_inputs() {
             .seeds
             .iter()
             .map(|s| match &s.outcome {
-                SeedOutcome::Completed(m) => Some(m.theta_trace),
+                SeedOutcome::Completed(m) => m.theta_trace,
                 SeedOutcome::Failed(_) => None,
             })
             .collect()

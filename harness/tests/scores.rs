@@ -104,14 +104,29 @@ fn check(cell: &MiacCell) -> Vec<usize> {
         let n = nx + r.initial_theta.len();
         let belief = &r.final_belief;
         let theta = &r.steps.last().unwrap().theta;
-        let expected = log_density(
-            theta,
-            &belief.mean.rows(nx, n - nx).into_owned(),
-            &belief.cov.view((nx, nx), (n - nx, n - nx)).into_owned(),
-        );
-        assert_agrees(&format!("{at} log p"), metrics.log_density, expected);
-        let trace: f64 = (nx..n).map(|i| belief.cov[(i, i)]).sum();
-        assert_agrees(&format!("{at} tr(Σθθ)"), metrics.theta_trace, trace);
+        let theta_cov = belief.cov.view((nx, nx), (n - nx, n - nx)).into_owned();
+        if theta_cov.iter().all(|v| *v == 0.0) {
+            // The oracle knows θ: no density to score, no trace to report.
+            assert_eq!(
+                (metrics.log_density, metrics.theta_trace),
+                (None, None),
+                "{at}"
+            );
+        } else {
+            let mean = belief.mean.rows(nx, n - nx).into_owned();
+            let expected = log_density(theta, &mean, &theta_cov);
+            assert_agrees(
+                &format!("{at} log p"),
+                metrics.log_density.unwrap(),
+                expected,
+            );
+            let trace: f64 = (nx..n).map(|i| belief.cov[(i, i)]).sum();
+            assert_agrees(
+                &format!("{at} tr(Σθθ)"),
+                metrics.theta_trace.unwrap(),
+                trace,
+            );
+        }
 
         // The state each action was applied in: x_0, then the state after each earlier step.
         let applied_in =

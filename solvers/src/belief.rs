@@ -35,6 +35,30 @@ impl Belief {
         Self::new(prior.mean.clone(), prior.cov.clone(), nx)
     }
 
+    /// This belief with θ known exactly: `μθ = theta`, and the rows and columns of θ in `Σ`
+    /// zero, so `Σθθ = 0` and θ is uncorrelated with `x`; the state part is kept. The oracle's
+    /// belief (docs/spec.md §4 "Oracle"): an EKF started from it keeps θ exact.
+    pub fn knowing_theta(mut self, theta: &[f64]) -> Self {
+        let nx = self.nx;
+        self.mean.rows_mut(nx, self.ntheta()).copy_from_slice(theta);
+        let n = self.mean.len();
+        self.cov.view_mut((nx, 0), (n - nx, n)).fill(0.0);
+        self.cov.view_mut((0, nx), (n, n - nx)).fill(0.0);
+        self
+    }
+
+    /// Whether θ is known exactly: `Σθθ` and the cross-covariance of θ with `x` are zero (see
+    /// [`Self::knowing_theta`]); there are then no θ metrics to score.
+    pub fn knows_theta(&self) -> bool {
+        let nx = self.nx;
+        self.ntheta() > 0
+            && self
+                .cov
+                .columns(nx, self.ntheta())
+                .iter()
+                .all(|v| *v == 0.0)
+    }
+
     /// `nx`, the size of the plant state.
     pub fn nx(&self) -> usize {
         self.nx

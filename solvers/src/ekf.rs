@@ -257,7 +257,7 @@ impl Estimator for Ekf {
         self.step
             .predict_mean(plant, self.belief.mean.as_slice(), action.as_slice());
         self.step.predict_cov(&self.belief.cov);
-        if self.step.predicted_cov.clone().cholesky().is_none() {
+        if !is_positive_definite(&self.step.predicted_cov) {
             if !repair_positive_definite(&mut self.step.predicted_cov) {
                 return Err(EstimatorError::CovarianceNotPositiveDefinite);
             }
@@ -277,7 +277,7 @@ impl Estimator for Ekf {
         if !self.belief.is_finite() {
             return Err(EstimatorError::NonFinite);
         }
-        if self.belief.cov.clone().cholesky().is_none() {
+        if !is_positive_definite(&self.belief.cov) {
             if !repair_positive_definite(&mut self.belief.cov) {
                 return Err(EstimatorError::CovarianceNotPositiveDefinite);
             }
@@ -294,15 +294,56 @@ impl Estimator for Ekf {
 /// Smallest eigenvalue a repaired correlation matrix keeps, relative to its unit diagonal.
 const REPAIR_FLOOR: f64 = 1e-10;
 
-/// Makes a symmetric matrix with a positive, finite diagonal positive definite again by raising
-/// the eigenvalues of its correlation matrix `D^-½ Σ D^-½` to at least 1e-10; returns false if
-/// the diagonal rules that out.
+/// The components a covariance is uncertain about: those whose row is not exactly zero. A zero
+/// row and column is a component the belief knows exactly, as the oracle knows θ (docs/spec.md
+/// §4 "Oracle"); the EKF keeps it exact, since every product with it is zero.
+fn uncertain_components(cov: &DMatrix<f64>) -> Vec<usize> {
+    (0..cov.nrows())
+        .filter(|&i| cov.row(i).iter().any(|v| *v != 0.0))
+        .collect()
+}
+
+/// Whether `cov` is positive definite on the components it is uncertain about (all of them,
+/// unless some are known exactly); the EKF's and the harness's test of a belief (docs/spec.md §1).
+pub fn is_positive_definite(cov: &DMatrix<f64>) -> bool {
+    let uncertain = uncertain_components(cov);
+    if uncertain.len() == cov.nrows() {
+        cov.clone().cholesky().is_some()
+    } else {
+        cov.select_rows(&uncertain)
+            .select_columns(&uncertain)
+            .cholesky()
+            .is_some()
+    }
+}
+
+/// Makes a symmetric matrix positive definite again on the components it is uncertain about
+/// (see [`is_positive_definite`]) by raising the eigenvalues of their correlation matrix
+/// `D^-½ Σ D^-½` to at least 1e-10; returns false if their diagonal rules that out.
 ///
 /// Only seeds whose states have grown by many orders of magnitude need it (docs/spec.md §1 keeps
 /// those in the benchmark): there the posterior correlations come within rounding of ±1 and the
 /// Joseph update, exact in real arithmetic, leaves Σ indefinite in the last bits. Healthy seeds
 /// never reach this code, so their numbers are untouched.
 pub fn repair_positive_definite(cov: &mut DMatrix<f64>) -> bool {
+    let uncertain = uncertain_components(cov);
+    if uncertain.len() == cov.nrows() {
+        return repair_correlation(cov);
+    }
+    let mut block = cov.select_rows(&uncertain).select_columns(&uncertain);
+    if !repair_correlation(&mut block) {
+        return false;
+    }
+    for (bj, &j) in uncertain.iter().enumerate() {
+        for (bi, &i) in uncertain.iter().enumerate() {
+            cov[(i, j)] = block[(bi, bj)];
+        }
+    }
+    true
+}
+
+/// [`repair_positive_definite`] on a matrix that is uncertain about every component.
+fn repair_correlation(cov: &mut DMatrix<f64>) -> bool {
     let scale = cov.diagonal().map(f64::sqrt);
     if !scale.iter().all(|s| s.is_finite() && *s > 0.0) {
         return false;
@@ -341,6 +382,37 @@ mod tests {
         for (r, b) in cov.iter().zip(before.iter()) {
             assert!((r - b).abs() <= 1e-9 * b.abs(), "{r} vs {b}");
         }
+    }
+
+    #[test]
+    fn a_component_known_exactly_is_left_out_of_the_definiteness_test_and_the_repair() {
+        // State 0 uncertain, state 1 known exactly (row and column zero), as the oracle's θ.
+        let mut cov = DMatrix::from_row_slice(2, 2, &[2.0, 0.0, 0.0, 0.0]);
+        assert!(cov.clone().cholesky().is_none());
+        assert!(is_positive_definite(&cov));
+        cov[(0, 0)] = -1e-300;
+        assert!(!is_positive_definite(&cov));
+        // A zero diagonal entry with a non-zero row is not a known component.
+        let coupled = DMatrix::from_row_slice(2, 2, &[1.0, 0.5, 0.5, 0.0]);
+        assert!(!is_positive_definite(&coupled));
+        let (big, small) = (1e8_f64, 1e-6_f64);
+        let mut three = DMatrix::zeros(3, 3);
+        three[(0, 0)] = big * big;
+        three[(0, 2)] = big * small;
+        three[(2, 0)] = big * small;
+        three[(2, 2)] = small * small * (1.0 - 1e-15);
+        assert!(!is_positive_definite(&three));
+        assert!(repair_positive_definite(&mut three));
+        assert!(is_positive_definite(&three));
+        assert_eq!(
+            three
+                .row(1)
+                .iter()
+                .chain(three.column(1).iter())
+                .filter(|v| **v != 0.0)
+                .count(),
+            0
+        );
     }
 
     #[test]

@@ -20,7 +20,9 @@ pub use belief::{Belief, BeliefError};
 pub use bilqr::{BeliefDynamics, BeliefStep, Bilqr, VechLayout};
 pub use box_qp::{BoxQp, NotPositiveDefinite};
 pub use cost::{Cost, CostError, UncertaintyMeasure};
-pub use ekf::{CovarianceStep, Ekf, Estimator, EstimatorError, repair_positive_definite};
+pub use ekf::{
+    CovarianceStep, Ekf, Estimator, EstimatorError, is_positive_definite, repair_positive_definite,
+};
 pub use mpc::{Mpc, MpcError};
 pub use planner::{Plan, PlanError, PlanReport, Planner, PredictedHorizon, Termination};
 pub use random::RandomPlanner;
