@@ -7,7 +7,7 @@ use std::cell::Cell;
 use std::sync::Arc;
 
 use domains::{BilinearPlant, Domain, Observability, Plant, build_plant};
-use nalgebra::DVector;
+use nalgebra::{DMatrix, DVector};
 use solvers::{Belief, Bilqr, BilqrSettings, Cost, UncertaintyMeasure};
 
 struct CountingAllocator;
@@ -96,4 +96,37 @@ fn plans_on_large_beliefs_do_not_allocate() {
         ..BilqrSettings::default()
     };
     assert_second_plan_does_not_allocate(&plant, UncertaintyMeasure::Quadratic, settings);
+}
+
+/// A plant written once (`domains::SmoothPlant`, here the cart-pole): its step, observation and
+/// every derivative, the third included, stay on the stack.
+#[test]
+fn a_smooth_plants_derivatives_do_not_allocate() {
+    let plant = build_plant(Domain::Cartpole, Observability::Partial).unwrap();
+    let dims = plant.spec().dims;
+    let (x, theta, a) = ([0.1, 1.2, -0.3, 0.4], [2.0], [1.5]);
+    let mut next = [0.0; 4];
+    let mut observed = [0.0; 2];
+    let (mut fx, mut ftheta, mut fa) = (
+        DMatrix::zeros(dims.nx, dims.nx),
+        DMatrix::zeros(dims.nx, dims.ntheta),
+        DMatrix::zeros(dims.nx, dims.na),
+    );
+    let mut gx = DMatrix::zeros(dims.ny, dims.nx);
+    let mut hessians = vec![DMatrix::zeros(dims.nz(), dims.nz()); dims.nx];
+    let mut observation_hessians = vec![DMatrix::zeros(dims.nx, dims.nx); dims.ny];
+    let weights = DMatrix::from_element(dims.nx, dims.n(), 0.5);
+    let mut third = DMatrix::zeros(dims.nz(), dims.nz());
+    let before = allocations();
+    plant.step(&x, &theta, &a, &mut next);
+    plant.observe(&x, &mut observed);
+    plant.dynamics_jacobians(&x, &theta, &a, &mut fx, &mut ftheta, &mut fa);
+    plant.observation_jacobian(&x, &mut gx);
+    plant.dynamics_hessians(&x, &theta, &a, &mut hessians);
+    plant.observation_hessians(&x, &mut observation_hessians);
+    plant
+        .weighted_jacobian_hessian(&x, &theta, &a, &weights, &mut third)
+        .unwrap();
+    assert_eq!(allocations() - before, 0);
+    assert!(third.iter().any(|v| *v != 0.0));
 }
