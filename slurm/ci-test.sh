@@ -227,6 +227,15 @@ submit() {
             "found ${#logs[@]}: $shards"
 }
 
+# run_locally COMMAND ARGS...: `miac COMMAND ARGS` on this machine, without Slurm.
+run_locally() {
+    local command=$1 t0
+    t0=$(date +%s.%N)
+    "$dir/miac" "$@" >/dev/null 2>"$dir/logs/local-$command.err" ||
+        fail "the local $command failed: $(tail -n 1 "$dir/logs/local-$command.err")"
+    say "local miac $* in $(seconds_since "$t0") s"
+}
+
 # same_files LOCAL MERGED: every file but timings.json (wall times) byte for byte; prints the count.
 same_files() {
     local local=$1 merged=$2 timings differing
@@ -255,14 +264,10 @@ run_test() {
     cp -r harness/experiments "$dir/experiments"
     start_daemons
 
-    local args=(--seeds "$seeds" --experiments "$dir/experiments") t0 reproduced swept
+    local args=(--seeds "$seeds" --experiments "$dir/experiments") reproduced swept
     submit reproduce 8 --array="$array" reproduce "${args[@]}" --out "$dir/slurm-reproduce"
     grep -q '^| ' "$dir"/jobs/miac-reproduce-merge-*.out || fail "the merge printed no table"
-    t0=$(date +%s.%N)
-    "$dir/miac" reproduce "${args[@]}" --out "$dir/local-reproduce" >/dev/null \
-        2>"$dir/logs/local-reproduce.err" ||
-        fail "the local reproduce failed: $(tail -n 1 "$dir/logs/local-reproduce.err")"
-    say "local miac reproduce --seeds $seeds in $(seconds_since "$t0") s"
+    run_locally reproduce "${args[@]}" --out "$dir/local-reproduce"
     reproduced=$(same_files "$dir/local-reproduce" "$dir/slurm-reproduce")
     ((reproduced > 100)) || fail "only $reproduced files of reproduce compared"
 
@@ -276,11 +281,7 @@ seeds = 3
 "cost.lambda_theta" = [0.1, 1, 10]
 EOF
     submit sweep 3 --array=1-3 sweep "$dir/ci-sweep.toml" --out "$dir/slurm-sweep"
-    t0=$(date +%s.%N)
-    "$dir/miac" sweep "$dir/ci-sweep.toml" --out "$dir/local-sweep" >/dev/null \
-        2>"$dir/logs/local-sweep.err" ||
-        fail "the local sweep failed: $(tail -n 1 "$dir/logs/local-sweep.err")"
-    say "local miac sweep in $(seconds_since "$t0") s"
+    run_locally sweep "$dir/ci-sweep.toml" --out "$dir/local-sweep"
     swept=$(same_files "$dir/local-sweep" "$dir/slurm-sweep")
     [[ -s $dir/slurm-sweep/sweep.csv ]] || fail "the sweep's merge wrote no sweep.csv"
 

@@ -97,7 +97,9 @@ merge=(sbatch --chdir="$PWD" --output="$jobs_dir/%x-%j.out" --job-name="miac-$co
     --dependency="afterok:$array_job" --kill-on-invalid-dep=yes "${merge_options[@]}")
 merge_script=("$here/merge.sbatch" "$bin" "${merge_command[@]}")
 echo "merge job, once every task of $array_job has succeeded: miac ${merge_command[*]}"
-merge_job=$("${merge[@]}" --parsable "${merge_script[@]}")
+merge_job=$("${merge[@]}" --parsable "${merge_script[@]}") ||
+    die "array job $array_job is submitted, but its merge is not: submit it with" \
+        "${merge[*]} ${merge_script[*]}"
 merge_job=${merge_job%%;*}
 echo "merge job $merge_job submitted"
 ((wait)) || exit 0
