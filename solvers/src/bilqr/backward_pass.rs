@@ -90,6 +90,7 @@ impl Bilqr {
         ) {
             curvature.add_to_q(
                 t,
+                self.problem.plant.as_ref(),
                 self.problem.dynamics.layout(),
                 &v.v_b,
                 &mut q.q_bb,

@@ -17,12 +17,17 @@
 //! forms `tr(M̃ A_k Σ A_lᵀ) = ⟨M (L A_k Σ), L A_l⟩`, `tr(M̃ dP_k U dP_l) = ⟨M (L dP_k U), L dP_l⟩`,
 //! `D_k = (Gᵀ M) L (A_k − dP_k U A)` and `Ĝ = (Gᵀ M) G`: `2 + 3 k` products of n×n matrices for
 //! the `k` entries of `z` that move `A`, written as loops because at these sizes a call to a
-//! blocked product costs more than its arithmetic. The
-//! plant's derivatives stop at second order, so two terms are absent: `∂²A/∂z²`, third
-//! derivatives of `f` (zero where `f` is at most quadratic, as on the aircraft, and in the
-//! cart-pole's input alone, whose force enters linearly), and the motion of `C` with the mean
-//! (zero for a linear observation, as on every catalogued plant).
+//! blocked product costs more than its arithmetic.
+//!
+//! `d²P` also holds `A_kl Σ Aᵀ + A Σ A_klᵀ` with `A_kl = ∂²A/∂z_k∂z_l`, third derivatives of `f`,
+//! which add `2 ⟨M̃ A Σ, A_kl⟩` to `φ_zkzl`: the Hessian in `z` of `⟨W, ∂f/∂s⟩` with
+//! `W = 2 M̃ A Σ` (its state rows; `θ' = θ` has no curvature), which the plant gives through
+//! `Plant::weighted_jacobian_hessian` once per node and backward pass, `M̃ A Σ = Lᵀ (Gᵀ M)ᵀ Σ`.
+//! A plant without third derivatives leaves the term out (zero anyway where `f` is at most
+//! quadratic, as on the aircraft). The motion of `C` with the mean is left out: zero for a
+//! linear observation, as on every plant here.
 
+use domains::Plant;
 use nalgebra::{Cholesky, DMatrix, DVector, Dyn};
 
 use super::belief_dynamics::{BeliefStep, VechLayout};
@@ -32,6 +37,11 @@ use super::belief_dynamics::{BeliefStep, VechLayout};
 struct NodeTerms {
     /// `∂²f_i/∂z²` of each state row (nz×nz), copied from the plant.
     hessians: Vec<DMatrix<f64>>,
+    /// `z = [μ, a]`, where the plant's third derivatives are taken.
+    z: DVector<f64>,
+    /// `L`, the gain complement, and `Σ`, the belief's covariance.
+    l: DMatrix<f64>,
+    cov: DMatrix<f64>,
     /// The entries `k` of `z` that move `A` (`A_k ≠ 0`); the others add only `v_μ · ∂²f̄`.
     moving: Vec<usize>,
     /// `L A_k`.
@@ -77,6 +87,11 @@ pub(super) struct BeliefCurvature {
     r_k: Vec<DMatrix<f64>>,
     /// `φ_zz`, nz×nz, lower triangle.
     phi_zz: DMatrix<f64>,
+    /// The state rows of `W = 2 M̃ A Σ` (nx×n), and the Hessian of `⟨W, ∂f/∂s⟩` (nz×nz).
+    weights: DMatrix<f64>,
+    third: DMatrix<f64>,
+    /// Whether the plant gives third derivatives; false after it first says it has none.
+    third_derivatives: bool,
 }
 
 impl BeliefCurvature {
@@ -86,6 +101,9 @@ impl BeliefCurvature {
         let per_k = || vec![nn(); nz];
         let node = || NodeTerms {
             hessians: vec![DMatrix::zeros(nz, nz); nx],
+            z: DVector::zeros(nz),
+            l: nn(),
+            cov: nn(),
             moving: Vec::with_capacity(nz),
             la_k: per_k(),
             la_sigma_k: per_k(),
@@ -111,18 +129,32 @@ impl BeliefCurvature {
             w_k: per_k(),
             r_k: per_k(),
             phi_zz: DMatrix::zeros(nz, nz),
+            weights: DMatrix::zeros(nx, n),
+            third: DMatrix::zeros(nz, nz),
+            third_derivatives: true,
         }
     }
 
-    /// Prepares node `t` from its belief step and the plant's Hessians `∂²f_i/∂z²` at its
-    /// `(μ, a)`. A node whose `S` does not factorise (only rounding could do that after a
-    /// successful step) keeps the Gauss–Newton model.
-    pub(super) fn prepare(&mut self, t: usize, step: &BeliefStep, hessians: &[DMatrix<f64>]) {
+    /// Prepares node `t` from its belief step, its mean `μ` and input `a`, and the plant's
+    /// Hessians `∂²f_i/∂z²` there. A node whose `S` does not factorise (only rounding could do
+    /// that after a successful step) keeps the Gauss–Newton model.
+    pub(super) fn prepare(
+        &mut self,
+        t: usize,
+        step: &BeliefStep,
+        mean: &[f64],
+        action: &[f64],
+        hessians: &[DMatrix<f64>],
+    ) {
         let n = self.n;
         let (ekf, cov) = (step.ekf(), step.cov());
         let (a, l) = (&ekf.a, &ekf.gain_complement);
         let node = &mut self.nodes[t];
         node.ready = false;
+        node.z.as_mut_slice()[..n].copy_from_slice(&mean[..n]);
+        node.z.as_mut_slice()[n..].copy_from_slice(action);
+        node.l.copy_from(l);
+        node.cov.copy_from(cov);
         let mut s = self
             .innovation
             .take()
@@ -194,9 +226,12 @@ impl BeliefCurvature {
 
     /// Adds node `t`'s `φ_bb` to the upper triangle of `q_bb`, `φ_ab` to `q_ab` and `φ_aa` to
     /// `q_aa`, contracted with `v_b` (the next node's `V_b`); nothing if the node is not ready.
+    /// `plant` gives the third derivatives of `f` at the node, if it has them.
+    #[allow(clippy::too_many_arguments)]
     pub(super) fn add_to_q(
         &mut self,
         t: usize,
+        plant: &dyn Plant,
         layout: &VechLayout,
         v_b: &DVector<f64>,
         q_bb: &mut DMatrix<f64>,
@@ -236,6 +271,29 @@ impl BeliefCurvature {
             for &k in &node.moving[position..] {
                 self.phi_zz[(k, l)] += 2.0 * frobenius(&self.w_k[k], &node.la_k[l])
                     - 2.0 * frobenius(&self.r_k[k], &node.l_dp_k[l]);
+            }
+        }
+        if self.third_derivatives {
+            // W = 2 M̃ A Σ = 2 Lᵀ (Gᵀ M)ᵀ Σ, its state rows.
+            multiply(&mut self.x, &self.gt_m, &node.l);
+            multiply_tn(&mut self.y, &self.x, &node.cov);
+            let nx = self.weights.nrows();
+            for j in 0..n {
+                for i in 0..nx {
+                    self.weights[(i, j)] = 2.0 * self.y[(i, j)];
+                }
+            }
+            let (x, rest) = node.z.as_slice().split_at(nx);
+            let (theta, a) = rest.split_at(n - nx);
+            match plant.weighted_jacobian_hessian(x, theta, a, &self.weights, &mut self.third) {
+                Ok(()) => {
+                    for l in 0..nz {
+                        for k in l..nz {
+                            self.phi_zz[(k, l)] += self.third[(k, l)];
+                        }
+                    }
+                }
+                Err(_) => self.third_derivatives = false,
             }
         }
         for l in 0..nz {
@@ -472,13 +530,27 @@ mod tests {
         let (mut a_tilde, mut b_tilde) = (DMatrix::zeros(nb, nb), DMatrix::zeros(nb, na));
         dynamics.linearize(plant, &step, &b, &a, &mut a_tilde, &mut b_tilde);
         let mut curvature = BeliefCurvature::new(n, spec.dims.nx, na, spec.dims.ny, 1);
-        curvature.prepare(0, &step, dynamics.dynamics_hessians());
+        curvature.prepare(
+            0,
+            &step,
+            &b.as_slice()[..n],
+            &a,
+            dynamics.dynamics_hessians(),
+        );
         let (mut q_bb, mut q_ab, mut q_aa) = (
             DMatrix::zeros(nb, nb),
             DMatrix::zeros(na, nb),
             DMatrix::zeros(na, na),
         );
-        curvature.add_to_q(0, dynamics.layout(), &v, &mut q_bb, &mut q_ab, &mut q_aa);
+        curvature.add_to_q(
+            0,
+            plant,
+            dynamics.layout(),
+            &v,
+            &mut q_bb,
+            &mut q_ab,
+            &mut q_aa,
+        );
         let mut analytic = DMatrix::from_element(nb + na, nb + na, f64::NAN);
         for j in 0..nb {
             for i in 0..=j {
@@ -561,14 +633,17 @@ mod tests {
         );
     }
 
-    /// Where `f` is at most quadratic and `g` linear (the aircraft, a bilinear plant), the plant's
-    /// Hessians give every second derivative of `F`, so every block matches.
+    /// With the plant's Hessians and third derivatives every second derivative of `F` is there:
+    /// every block matches on the aircraft and a bilinear plant (where `f` is at most quadratic)
+    /// and on the cart-pole (where `φ_μμ` and `φ_aμ` need `∂²A/∂z²`).
     #[test]
-    fn every_block_matches_differences_of_the_jacobians_where_the_plant_is_quadratic() {
-        let plants: [Box<dyn Plant>; 3] = [
+    fn every_block_matches_differences_of_the_jacobians_on_every_plant() {
+        let plants: [Box<dyn Plant>; 5] = [
             build_plant(Domain::Aircraft, Observability::Full).unwrap(),
             build_plant(Domain::Aircraft, Observability::Partial).unwrap(),
             Box::new(BilinearPlant::synthetic(3, 2, 5, 2)),
+            build_plant(Domain::Cartpole, Observability::Full).unwrap(),
+            build_plant(Domain::Cartpole, Observability::Partial).unwrap(),
         ];
         for plant in plants {
             let hessians = hessians(plant.as_ref());
@@ -576,27 +651,6 @@ mod tests {
                 for columns in blocks(plant.as_ref()) {
                     assert_block_matches(plant.as_ref(), &hessians, rows, columns);
                 }
-            }
-        }
-    }
-
-    /// On the cart-pole the blocks that need no third derivative of `f` match: those with `Σ`,
-    /// and `φ_aa`, since the force enters `f` linearly. `φ_μμ` and `φ_aμ` miss `∂²A/∂z²`.
-    #[test]
-    fn cartpole_blocks_without_third_derivatives_of_f_match_differences_of_the_jacobians() {
-        for observability in [Observability::Full, Observability::Partial] {
-            let plant = build_plant(Domain::Cartpole, observability).unwrap();
-            let hessians = hessians(plant.as_ref());
-            let [mean, cov, input] = blocks(plant.as_ref());
-            for (rows, columns) in [
-                (cov, cov),
-                (cov, mean),
-                (mean, cov),
-                (cov, input),
-                (input, cov),
-                (input, input),
-            ] {
-                assert_block_matches(plant.as_ref(), &hessians, rows, columns);
             }
         }
     }

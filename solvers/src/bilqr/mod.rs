@@ -406,7 +406,13 @@ impl Bilqr {
             );
             objective.stage_derivatives(belief, action, &mut model.cost[step]);
             if let (Some(curvature), true) = (&mut model.curvature, model.second_order) {
-                curvature.prepare(step, &t.steps[step], dynamics.dynamics_hessians());
+                curvature.prepare(
+                    step,
+                    &t.steps[step],
+                    &belief.as_slice()[..dynamics.n()],
+                    action,
+                    dynamics.dynamics_hessians(),
+                );
             }
         }
         objective.terminal_derivatives(&t.beliefs[horizon], &mut model.cost[horizon]);
