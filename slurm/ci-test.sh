@@ -227,6 +227,16 @@ submit() {
             "found ${#logs[@]}: $shards"
 }
 
+# refuses WORD ARGS...: `slurm/submit.sh ARGS` must stop with one `error:` line that names WORD,
+# and exit 2.
+refuses() {
+    local word=$1 output status=0
+    shift
+    output=$(MIAC=$dir/miac MIAC_SLURM_DIR=$dir/jobs slurm/submit.sh "$@" 2>&1) || status=$?
+    [[ $status == 2 && $output == "error: "*"$word"* && $output != *$'\n'* ]] ||
+        fail "slurm/submit.sh $* exited $status with: $output"
+}
+
 # run_locally COMMAND ARGS...: `miac COMMAND ARGS` on this machine, without Slurm.
 run_locally() {
     local command=$1 t0
@@ -262,6 +272,11 @@ run_test() {
     cp "$miac" "$dir/miac"
     # The same for the experiment files, which an edit of the work tree must not change halfway.
     cp -r harness/experiments "$dir/experiments"
+    # Bad arguments, before any daemon runs, so that nothing could be submitted.
+    refuses --time --time 10 reproduce --seeds 4
+    refuses --shard reproduce --seeds 4 --shard 1/2
+    refuses frobnicate frobnicate
+    refuses nope.toml sweep "$dir/nope.toml"
     start_daemons
 
     local args=(--seeds "$seeds" --experiments "$dir/experiments") reproduced swept

@@ -41,8 +41,15 @@ while (($#)) && [[ $1 == -* ]]; do
         array_options+=("$1")
         merge_options+=("$1")
         ;;
-    --*=* | -?*) array_options+=("$1") ;;
-    *) die "sbatch option $1 needs its value in the same word (--name=value); $usage" ;;
+    --*=* | -[!-]?*) array_options+=("$1") ;;
+    *)
+        # A flag (--exclusive) stands alone; an option's value must not be the next word.
+        if (($# > 1)) && [[ $2 != -* && $2 != reproduce && $2 != sweep ]]; then
+            die "sbatch option $1 is followed by ${2@Q}, not by an option or the command:" \
+                "write an option's value in the same word (--time=10, -pcpu); $usage"
+        fi
+        array_options+=("$1")
+        ;;
     esac
     shift
 done
