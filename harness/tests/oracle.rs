@@ -127,3 +127,56 @@ fn adding_the_oracle_changes_no_other_solvers_results() {
     }
     assert_ne!(seeds(&paired, ORACLE), seeds(&paired, "mpc+ekf"));
 }
+
+#[test]
+fn a_cell_whose_oracle_fails_is_marked_not_winnable_in_both_tables() {
+    use harness::paper::tables::{self, NOT_WINNABLE_MARK, TABLE_TWO, WINNABLE_SUCCESS};
+    use harness::run::CellResults;
+    let registry = Registry::builtin();
+    let solvers = ["mpc+ekf", ORACLE];
+    let cell = |e: Experiment| {
+        let results = run(&e, &registry, &RunOptions::default()).unwrap();
+        CellResults {
+            experiment: e,
+            results,
+        }
+    };
+    let paper = experiment(&registry, "aircraft", "full", "miac", &solvers, 4);
+    let (paper, trim) = (cell(paper), cell(trim_cell(&registry, &solvers, 4)));
+    let success = |c: &CellResults| {
+        let oracle = c
+            .results
+            .solvers
+            .iter()
+            .find(|s| s.solver == ORACLE)
+            .unwrap();
+        let summary = &oracle.outcome.as_ref().unwrap().summary;
+        summary
+            .metric(harness::score::Metric::Success)
+            .unwrap()
+            .mean
+    };
+    assert!(success(&paper) < WINNABLE_SUCCESS, "{}", success(&paper));
+    assert!(success(&trim) >= WINNABLE_SUCCESS, "{}", success(&trim));
+    assert!(tables::not_winnable(&paper) && !tables::not_winnable(&trim));
+
+    let markdown = tables::markdown(TABLE_TWO, &[&paper, &trim]);
+    assert!(
+        markdown.contains(&format!("aircraft full{NOT_WINNABLE_MARK} success")),
+        "{markdown}"
+    );
+    assert!(
+        markdown.contains("aircraft-trim full success"),
+        "{markdown}"
+    );
+    assert!(!markdown.contains(&format!("aircraft-trim full{NOT_WINNABLE_MARK}")));
+    assert!(markdown.contains("Not winnable as posed"), "{markdown}");
+    assert!(!tables::markdown(TABLE_TWO, &[&trim]).contains("Not winnable"));
+    let latex = tables::latex(TABLE_TWO, &[&paper, &trim]);
+    assert!(latex.contains(r"{aircraft full$^\dagger$}"), "{latex}");
+    assert!(latex.contains(r"{aircraft-trim full}"), "{latex}");
+    assert!(
+        latex.contains(r"\footnotesize $^\dagger$ Not winnable"),
+        "{latex}"
+    );
+}

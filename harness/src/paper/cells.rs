@@ -1,6 +1,6 @@
-//! The cells of the paper's Tables I and II, the cart-pole upright block and the time-varying run
-//! (docs/spec.md §5): which experiment file each is and where its numbers go, and one cell's
-//! results as the tables and plots read them.
+//! The cells of the paper's Tables I and II, the cart-pole upright and aircraft trim blocks and the
+//! time-varying run (docs/spec.md §5): which experiment file each is and where its numbers go, and
+//! one cell's results as the tables and plots read them.
 
 use std::path::Path;
 
@@ -21,7 +21,7 @@ pub enum Role {
 }
 
 /// The experiment files, relative to the experiments folder, in the tables' order.
-pub const CELLS: [(&str, Role); 10] = [
+pub const CELLS: [(&str, Role); 11] = [
     ("table1/cartpole-full.toml", Role::TableOne),
     ("table1/cartpole-partial.toml", Role::TableOne),
     ("table1/aircraft-full.toml", Role::TableOne),
@@ -31,6 +31,7 @@ pub const CELLS: [(&str, Role); 10] = [
     ("table2/aircraft-full.toml", Role::TableTwo),
     ("table2/aircraft-partial.toml", Role::TableTwo),
     ("table2/cartpole-upright-full.toml", Role::TableTwo),
+    ("table2/aircraft-trim-full.toml", Role::TableTwo),
     ("time-varying.toml", Role::TimeVarying),
 ];
 

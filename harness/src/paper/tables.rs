@@ -1,6 +1,8 @@
 //! The paper's Tables I and II from `miac reproduce`'s cells, in Markdown and LaTeX: rows are
 //! solvers, column groups are plants, each entry mean ± standard error (docs/spec.md §5) with the failed,
 //! diverged and repaired seeds, then BiLQR's paired comparison with each baseline and the failures.
+//! A MIAC cell where the oracle itself fails is marked not winnable as posed (docs/spec.md §5), so
+//! that nobody reads its cost and success columns as a ranking.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -9,6 +11,7 @@ use crate::experiment::Task;
 use crate::experiment::file_name_of;
 use crate::output::{mean_se, significant, table_header, table_row};
 use crate::paired::{PairedComparison, p_value};
+use crate::registry::ORACLE;
 use crate::run::{CellResults, ScoredSolver};
 use crate::score::Metric;
 use crate::score::{DIVERGENCE_THRESHOLD, MeanSe};
@@ -38,6 +41,31 @@ pub const TABLE_TWO: TableSpec = TableSpec {
     block_per_domain: true,
 };
 
+/// A MIAC cell is winnable as posed when the oracle, which knows θ, keeps the true state in the
+/// success set on at least this fraction of the steps, averaged over the seeds (docs/spec.md §5):
+/// below it the known-θ controller fails more steps than it passes, and the cell's cost and
+/// success measure what the plant and task rule out, not what a controller makes of its belief.
+pub const WINNABLE_SUCCESS: f64 = 0.5;
+
+/// The mark of a cell that is not winnable as posed, after its plant's name.
+pub const NOT_WINNABLE_MARK: &str = "†";
+
+/// Whether the cell's oracle was run and its mean success is below [`WINNABLE_SUCCESS`].
+pub fn not_winnable(cell: &CellResults) -> bool {
+    scored(cell, ORACLE)
+        .and_then(|oracle| oracle.summary.metric(Metric::Success))
+        .is_some_and(|success| success.mean < WINNABLE_SUCCESS)
+}
+
+fn not_winnable_note() -> String {
+    format!(
+        "{NOT_WINNABLE_MARK} Not winnable as posed: the oracle ({ORACLE}, MPC on the true θ) keeps \
+         the true state in the success set on fewer than {:.0}% of the steps, so the cost and \
+         success columns do not rank the solvers.",
+        100.0 * WINNABLE_SUCCESS
+    )
+}
+
 /// `cartpole full`, `aircraft partial`, `cartpole-upright full`.
 pub fn plant_label(cell: &CellResults) -> String {
     format!(
@@ -45,6 +73,16 @@ pub fn plant_label(cell: &CellResults) -> String {
         file_name_of(&cell.experiment.domain),
         file_name_of(&cell.experiment.observability)
     )
+}
+
+/// [`plant_label`] with [`NOT_WINNABLE_MARK`] on a cell that is not winnable as posed.
+fn marked_label(cell: &CellResults) -> String {
+    let mark = if not_winnable(cell) {
+        NOT_WINNABLE_MARK
+    } else {
+        ""
+    };
+    format!("{}{mark}", plant_label(cell))
 }
 
 fn blocks<'a>(spec: &TableSpec, cells: &[&'a CellResults]) -> Vec<Vec<&'a CellResults>> {
@@ -180,6 +218,9 @@ fn failures(cells: &[&CellResults]) -> Vec<String> {
 
 pub fn markdown(spec: TableSpec, cells: &[&CellResults]) -> String {
     let mut out = format!("# {}\n\n{}\n", spec.title, legend(cells));
+    if cells.iter().any(|c| not_winnable(c)) {
+        let _ = writeln!(out, "\n{}", not_winnable_note());
+    }
     for block in blocks(&spec, cells) {
         if spec.block_per_domain {
             let _ = write!(out, "\n## {}\n", file_name_of(&block[0].experiment.domain));
@@ -187,7 +228,7 @@ pub fn markdown(spec: TableSpec, cells: &[&CellResults]) -> String {
         out.push('\n');
         let mut columns = vec!["solver".to_owned()];
         for cell in &block {
-            let plant = plant_label(cell);
+            let plant = marked_label(cell);
             columns.extend(
                 spec.metrics
                     .iter()
@@ -286,8 +327,13 @@ pub fn latex(spec: TableSpec, cells: &[&CellResults]) -> String {
         let mut header = vec![String::new()];
         let mut rules = Vec::new();
         for (i, cell) in block.iter().enumerate() {
+            let mark = if not_winnable(cell) {
+                "$^\\dagger$"
+            } else {
+                ""
+            };
             header.push(format!(
-                "\\multicolumn{{{group}}}{{c}}{{{}}}",
+                "\\multicolumn{{{group}}}{{c}}{{{}{mark}}}",
                 latex_text(&plant_label(cell))
             ));
             let first = 2 + i * group;
@@ -319,7 +365,14 @@ pub fn latex(spec: TableSpec, cells: &[&CellResults]) -> String {
             }
             latex_row(&mut out, &row);
         }
-        out.push_str("\\bottomrule\n\\end{tabular}\n\n");
+        out.push_str("\\bottomrule\n\\end{tabular}\n");
+        if block.iter().any(|c| not_winnable(c)) {
+            let note = latex_text(&not_winnable_note())
+                .replacen(NOT_WINNABLE_MARK, "$^\\dagger$", 1)
+                .replace('θ', "$\\theta$");
+            let _ = writeln!(out, "\\par{{\\footnotesize {note}}}");
+        }
+        out.push('\n');
     }
     let _ = writeln!(out, "% BiLQR against each baseline. {PAIRED_LEGEND}");
     let _ = writeln!(
