@@ -180,3 +180,38 @@ fn a_cell_whose_oracle_fails_is_marked_not_winnable_in_both_tables() {
         "{latex}"
     );
 }
+
+/// `I + δt A` of the aircraft (docs/spec.md §2.2) at the true θ: column 1 of `A` is `θ_A`, the
+/// others are known.
+fn discrete_dynamics(theta: &DVector<f64>) -> nalgebra::DMatrix<f64> {
+    let known = [
+        [0.0, 0.0, 0.0, 0.0],
+        [0.0, -0.1, -0.5, 0.0],
+        [-9.81, 1.0, -0.1, 1.0],
+        [0.0, 0.0, 0.0, 0.0],
+    ];
+    nalgebra::DMatrix::from_fn(4, 4, |i, j| {
+        let a = if j == 0 { theta[i] } else { known[j][i] };
+        f64::from(u8::from(i == j)) + 0.1 * a
+    })
+}
+
+#[test]
+fn the_trim_prior_still_draws_unstable_plants() {
+    let e = trim_cell(&Registry::builtin(), &[ORACLE], 150);
+    let unstable = (0..150)
+        .filter(|&seed| {
+            let (_, theta) = e.cell.truth(Seed(seed));
+            // The integrator x[3] keeps an eigenvalue of exactly 1; any other beyond it grows.
+            let largest = discrete_dynamics(&theta)
+                .complex_eigenvalues()
+                .iter()
+                .map(|v| v.norm())
+                .filter(|r| (r - 1.0).abs() > 1e-9)
+                .fold(0.0, f64::max);
+            largest > 1.0
+        })
+        .count();
+    eprintln!("unstable true plants: {unstable} of 150");
+    assert!(unstable >= 100, "{unstable} of 150");
+}
