@@ -43,7 +43,7 @@ pub struct CartPole;
 
 impl CartPole {
     /// The cart-pole of `variant`, with its prior, noise, bounds, goal and episode length.
-    pub fn plant(variant: CartPoleVariant) -> SmoothPlant<Self, 4, 1, 1> {
+    pub fn plant(variant: CartPoleVariant) -> SmoothPlant<Self, 4, 1, 1, 6> {
         SmoothPlant::new(Self, spec(variant))
     }
 }
@@ -106,7 +106,7 @@ fn accelerations<D: DualNumber>(psi: D, omega: D, mass: D, force: D) -> [D; 2] {
     [cart, pole]
 }
 
-impl SmoothDynamics<4, 1, 1> for CartPole {
+impl SmoothDynamics<4, 1, 1, 6> for CartPole {
     /// Explicit Euler on `[ṗ, ψ̇, p̈, ψ̈]`.
     fn step<D: DualNumber>(&self, x: &[D; 4], theta: &[D; 1], a: &[D; 1]) -> [D; 4] {
         let [p, psi, velocity, omega] = *x;

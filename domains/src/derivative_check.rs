@@ -137,7 +137,9 @@ impl Checker<'_> {
             let difference = (moved(1.0) - moved(-1.0)) / (2.0 * h);
             for r in 0..exact.nrows() {
                 let (e, d) = (exact[(r, k)], difference[r]);
-                if !((e - d).abs() <= TOLERANCE * (1.0 + e.abs())) {
+                // A NaN on either side fails too.
+                let agrees = (e - d).abs() <= TOLERANCE * (1.0 + e.abs());
+                if !agrees {
                     return Err(DerivativeMismatch {
                         plant: self.plant.spec().name.clone(),
                         derivative: name(r, k),

@@ -4,18 +4,23 @@
 //! construction. The sizes are const generics, so every dual number lives on the stack and a
 //! planner may call the derivatives in its inner loop without allocating.
 //!
-//! The derivatives come block by block of `z = [x, θ, a]`: one evaluation of `f` per block of
-//! the Jacobians (`DualSVec`), one per pair of blocks of the Hessians (`HyperDualSVec`), and the
-//! same pairs again with an inner dual `ε ∈ ℝ^nx` for the third derivatives, where component `i`
-//! moves `s = [x, θ]` along row `i` of `W`, so that `∂f_i/∂ε_i = Σ_j W_ij ∂f_i/∂s_j`.
+//! Each derivative is one evaluation of `f` in dual numbers over `z = [x, θ, a]` (`NZ` of them,
+//! which a plant states because Rust cannot yet add const generics): `DualSVec` for the
+//! Jacobians, `Dual2SVec` for the Hessians, and `Dual2SVec` over an inner dual `ε ∈ ℝ^nx` for the
+//! third derivatives, where component `i` moves `s = [x, θ]` along row `i` of `W`, so that
+//! `∂f_i/∂ε_i = Σ_j W_ij ∂f_i/∂s_j`.
 
 use std::marker::PhantomData;
 
 use nalgebra::{Const, DMatrix, DVector, SVector};
-use num_dual::{Derivative, DualNum, DualSVec64, HyperDualVec};
+use num_dual::{Derivative, Dual2SVec64, Dual2Vec, DualNum, DualSVec64};
 
-/// A hyper-dual number with static directions `ε₁ ∈ ℝ^M`, `ε₂ ∈ ℝ^N` over `T`.
-type HyperDualSVec<T, const M: usize, const N: usize> = HyperDualVec<T, Const<M>, Const<N>>;
+/// The sizes a [`SmoothPlant`] carries in its type.
+type Sizes<const NX: usize, const NTHETA: usize, const NA: usize, const NZ: usize> =
+    ([f64; NX], [f64; NTHETA], [f64; NA], [f64; NZ]);
+
+/// A second-order dual number over `T` in `N` static directions.
+type Dual2SVec<T, const N: usize> = Dual2Vec<T, Const<N>>;
 
 use crate::plant::{
     Description, Dims, Plant, PlantSpec, Sketch, ThirdDerivativesUnavailable, sample_gaussian,
@@ -29,8 +34,9 @@ pub trait DualNumber: DualNum<Primitive = f64> + Copy {}
 impl<D: DualNum<Primitive = f64> + Copy> DualNumber for D {}
 
 /// A plant's equations, written once for every number type: `nx = NX` states, `nθ = NTHETA`
-/// unknown parameters, `na = NA` inputs. Wrap it in [`SmoothPlant`] to get a [`Plant`].
-pub trait SmoothDynamics<const NX: usize, const NTHETA: usize, const NA: usize>:
+/// unknown parameters, `na = NA` inputs, and `NZ = NX + NTHETA + NA` (checked when the plant is
+/// built). Wrap it in [`SmoothPlant`] to get a [`Plant`].
+pub trait SmoothDynamics<const NX: usize, const NTHETA: usize, const NA: usize, const NZ: usize>:
     Send + Sync
 {
     /// `x' = f(x, θ, a)`, the deterministic part of one step (the process noise is added by the
@@ -76,21 +82,23 @@ pub trait SmoothDynamics<const NX: usize, const NTHETA: usize, const NA: usize>:
 
 /// The [`Plant`] of a [`SmoothDynamics`] and its numbers.
 #[derive(Debug, Clone)]
-pub struct SmoothPlant<P, const NX: usize, const NTHETA: usize, const NA: usize> {
+pub struct SmoothPlant<P, const NX: usize, const NTHETA: usize, const NA: usize, const NZ: usize> {
     dynamics: P,
     spec: PlantSpec,
-    sizes: PhantomData<([f64; NX], [f64; NTHETA], [f64; NA])>,
+    sizes: PhantomData<Sizes<NX, NTHETA, NA, NZ>>,
 }
 
-impl<P, const NX: usize, const NTHETA: usize, const NA: usize> SmoothPlant<P, NX, NTHETA, NA>
+impl<P, const NX: usize, const NTHETA: usize, const NA: usize, const NZ: usize>
+    SmoothPlant<P, NX, NTHETA, NA, NZ>
 where
-    P: SmoothDynamics<NX, NTHETA, NA>,
+    P: SmoothDynamics<NX, NTHETA, NA, NZ>,
 {
     /// The plant of `dynamics` with the numbers of `spec`.
     ///
     /// # Panics
     /// If `spec.dims` disagrees with the sizes `NX`, `NTHETA`, `NA`: a programmer's constructor.
     pub fn new(dynamics: P, spec: PlantSpec) -> Self {
+        const { assert!(NZ == NX + NTHETA + NA, "NZ must be NX + NTHETA + NA") };
         let dims = spec.dims;
         assert_eq!(
             (dims.nx, dims.ntheta, dims.na),
@@ -111,150 +119,23 @@ where
     }
 }
 
-/// A block of `z = [x, θ, a]`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Block {
-    State,
-    Parameters,
-    Inputs,
-}
-
-/// `[x, θ, a]` in one number type.
-struct Arguments<T, const NX: usize, const NTHETA: usize, const NA: usize> {
-    x: [T; NX],
-    theta: [T; NTHETA],
-    a: [T; NA],
-}
-
-impl<T: Copy, const NX: usize, const NTHETA: usize, const NA: usize> Arguments<T, NX, NTHETA, NA> {
-    fn map<U>(&self, mut lift: impl FnMut(T, Block, usize) -> U) -> Arguments<U, NX, NTHETA, NA> {
-        Arguments {
-            x: std::array::from_fn(|i| lift(self.x[i], Block::State, i)),
-            theta: std::array::from_fn(|i| lift(self.theta[i], Block::Parameters, i)),
-            a: std::array::from_fn(|i| lift(self.a[i], Block::Inputs, i)),
-        }
-    }
-}
-
-impl<const NX: usize, const NTHETA: usize, const NA: usize> Arguments<f64, NX, NTHETA, NA> {
-    fn of(x: &[f64], theta: &[f64], a: &[f64]) -> Self {
-        Self {
-            x: std::array::from_fn(|i| x[i]),
-            theta: std::array::from_fn(|i| theta[i]),
-            a: std::array::from_fn(|i| a[i]),
-        }
-    }
-}
-
-impl<P, const NX: usize, const NTHETA: usize, const NA: usize> SmoothPlant<P, NX, NTHETA, NA>
+impl<P, const NX: usize, const NTHETA: usize, const NA: usize, const NZ: usize>
+    SmoothPlant<P, NX, NTHETA, NA, NZ>
 where
-    P: SmoothDynamics<NX, NTHETA, NA>,
+    P: SmoothDynamics<NX, NTHETA, NA, NZ>,
 {
-    /// Where `block` starts in `z`.
-    fn offset(block: Block) -> usize {
-        match block {
-            Block::State => 0,
-            Block::Parameters => NX,
-            Block::Inputs => NX + NTHETA,
-        }
-    }
-
-    fn step_of<D: DualNumber>(&self, z: &Arguments<D, NX, NTHETA, NA>) -> [D; NX] {
-        self.dynamics.step(&z.x, &z.theta, &z.a)
-    }
-
-    /// `∂f/∂(block)` (nx×N) at `z`: one evaluation with the block seeded.
-    fn jacobian_block<const N: usize>(
+    /// `f` at `z = [x, θ, a]`, each `z_k` lifted by `lift(z_k, k)` into the number type `D`.
+    fn step_at<D: DualNumber>(
         &self,
-        z: &Arguments<f64, NX, NTHETA, NA>,
-        block: Block,
-        out: &mut DMatrix<f64>,
-    ) {
-        let seeded = z.map(|v, b, i| {
-            let d = DualSVec64::<N>::from_re(v);
-            if b == block { d.derivative(i) } else { d }
-        });
-        for (i, fi) in self.step_of(&seeded).iter().enumerate() {
-            let row = fi.eps.unwrap_generic(Const::<N>, Const::<1>);
-            for j in 0..N {
-                out[(i, j)] = row[j];
-            }
-        }
-    }
-
-    /// `f` at `z` with block `p` seeded as the first direction and `q` as the second: the
-    /// mixed second derivatives `∂²f_i/∂(p)∂(q)` (M×N) of each component, over the base numbers
-    /// `T` of `z`.
-    fn hessian_block<T: DualNumber, const M: usize, const N: usize>(
-        &self,
-        z: &Arguments<T, NX, NTHETA, NA>,
-        p: Block,
-        q: Block,
-    ) -> [HyperDualSVec<T, M, N>; NX] {
-        let seeded = z.map(|v, b, i| {
-            let mut d = HyperDualSVec::<T, M, N>::from_re(v);
-            if b == p {
-                d = d.derivative1(i);
-            }
-            if b == q {
-                d = d.derivative2(i);
-            }
-            d
-        });
-        self.step_of(&seeded)
-    }
-
-    /// Every pair of blocks `(p, q)`, `p ≤ q`, of `z`: `visit(p, q, second derivatives)` with
-    /// `M×N` blocks read through `entry(component, row, column)`.
-    fn for_each_hessian_block<T: DualNumber>(
-        &self,
-        z: &Arguments<T, NX, NTHETA, NA>,
-        mut visit: impl FnMut(Block, Block, &dyn Fn(usize, usize, usize) -> T),
-    ) {
-        macro_rules! block {
-            ($p:ident, $m:ident, $q:ident, $n:ident) => {{
-                let f = self.hessian_block::<T, $m, $n>(z, $p, $q);
-                let entry = |i: usize, r: usize, c: usize| {
-                    f[i].eps1eps2
-                        .0
-                        .as_ref()
-                        .map_or_else(|| T::zero(), |m| m[(r, c)])
-                };
-                visit($p, $q, &entry);
-            }};
-        }
-        use Block::{Inputs, Parameters, State};
-        block!(State, NX, State, NX);
-        block!(State, NX, Parameters, NTHETA);
-        block!(State, NX, Inputs, NA);
-        block!(Parameters, NTHETA, Parameters, NTHETA);
-        block!(Parameters, NTHETA, Inputs, NA);
-        block!(Inputs, NA, Inputs, NA);
-    }
-
-    fn block_size(block: Block) -> usize {
-        match block {
-            Block::State => NX,
-            Block::Parameters => NTHETA,
-            Block::Inputs => NA,
-        }
-    }
-
-    /// Writes `value(r, c)` of block `(p, q)` and its mirror into the symmetric `out`.
-    fn write_symmetric(
-        out: &mut DMatrix<f64>,
-        p: Block,
-        q: Block,
-        value: impl Fn(usize, usize) -> f64,
-    ) {
-        let (rows, cols) = (Self::offset(p), Self::offset(q));
-        for r in 0..Self::block_size(p) {
-            for c in 0..Self::block_size(q) {
-                let v = value(r, c);
-                out[(rows + r, cols + c)] = v;
-                out[(cols + c, rows + r)] = v;
-            }
-        }
+        x: &[f64],
+        theta: &[f64],
+        a: &[f64],
+        lift: impl Fn(f64, usize) -> D,
+    ) -> [D; NX] {
+        let x = std::array::from_fn(|i| lift(x[i], i));
+        let theta = std::array::from_fn(|i| lift(theta[i], NX + i));
+        let a = std::array::from_fn(|i| lift(a[i], NX + NTHETA + i));
+        self.dynamics.step(&x, &theta, &a)
     }
 
     fn state(x: &[f64]) -> [f64; NX] {
@@ -262,10 +143,10 @@ where
     }
 }
 
-impl<P, const NX: usize, const NTHETA: usize, const NA: usize> Plant
-    for SmoothPlant<P, NX, NTHETA, NA>
+impl<P, const NX: usize, const NTHETA: usize, const NA: usize, const NZ: usize> Plant
+    for SmoothPlant<P, NX, NTHETA, NA, NZ>
 where
-    P: SmoothDynamics<NX, NTHETA, NA>,
+    P: SmoothDynamics<NX, NTHETA, NA, NZ>,
 {
     fn spec(&self) -> &PlantSpec {
         &self.spec
@@ -276,7 +157,7 @@ where
     }
 
     fn step(&self, x: &[f64], theta: &[f64], a: &[f64], next: &mut [f64]) {
-        next.copy_from_slice(&self.step_of(&Arguments::of(x, theta, a)));
+        next.copy_from_slice(&self.step_at(x, theta, a, |v, _| v));
         crate::perturb::ulp_all(crate::perturb::Point::PlantStep, next);
     }
 
@@ -296,10 +177,21 @@ where
         ftheta: &mut DMatrix<f64>,
         fa: &mut DMatrix<f64>,
     ) {
-        let z = Arguments::of(x, theta, a);
-        self.jacobian_block::<NX>(&z, Block::State, fx);
-        self.jacobian_block::<NTHETA>(&z, Block::Parameters, ftheta);
-        self.jacobian_block::<NA>(&z, Block::Inputs, fa);
+        let f = self.step_at(x, theta, a, |v, k| {
+            DualSVec64::<NZ>::from_re(v).derivative(k)
+        });
+        for (i, fi) in f.iter().enumerate() {
+            let row = fi.eps.unwrap_generic(Const::<NZ>, Const::<1>);
+            for j in 0..NX {
+                fx[(i, j)] = row[j];
+            }
+            for j in 0..NTHETA {
+                ftheta[(i, j)] = row[NX + j];
+            }
+            for j in 0..NA {
+                fa[(i, j)] = row[NX + NTHETA + j];
+            }
+        }
     }
 
     fn observation_jacobian(&self, x: &[f64], gx: &mut DMatrix<f64>) {
@@ -318,22 +210,25 @@ where
     }
 
     fn dynamics_hessians(&self, x: &[f64], theta: &[f64], a: &[f64], out: &mut [DMatrix<f64>]) {
-        let z = Arguments::of(x, theta, a);
-        self.for_each_hessian_block(&z, |p, q, entry| {
-            for (i, h) in out.iter_mut().enumerate() {
-                Self::write_symmetric(h, p, q, |r, c| entry(i, r, c));
-            }
+        let f = self.step_at(x, theta, a, |v, k| {
+            Dual2SVec64::<NZ>::from_re(v).derivative(k)
         });
+        for (h, fi) in out.iter_mut().zip(f.iter()) {
+            let second = fi.v2.unwrap_generic(Const::<NZ>, Const::<NZ>);
+            for (entry, v) in h.iter_mut().zip(second.iter()) {
+                *entry = *v;
+            }
+        }
     }
 
     fn observation_hessians(&self, x: &[f64], out: &mut [DMatrix<f64>]) {
-        let x: [HyperDualSVec<f64, NX, NX>; NX] =
-            std::array::from_fn(|i| HyperDualSVec::from_re(x[i]).derivative1(i).derivative2(i));
+        let x: [Dual2SVec64<NX>; NX] =
+            std::array::from_fn(|i| Dual2SVec64::from_re(x[i]).derivative(i));
         for (i, h) in out.iter_mut().enumerate() {
             let second = self
                 .dynamics
                 .observe(&x, i)
-                .eps1eps2
+                .v2
                 .unwrap_generic(Const::<NX>, Const::<NX>);
             for (entry, v) in h.iter_mut().zip(second.iter()) {
                 *entry = *v;
@@ -350,22 +245,20 @@ where
         out: &mut DMatrix<f64>,
     ) -> Result<(), ThirdDerivativesUnavailable> {
         // s_j moves by ε_k W_kj: component k's inner derivative is its row of W times ∂f_k/∂s.
-        let z = Arguments::of(x, theta, a).map(|v, block, i| {
-            let column = match block {
-                Block::State => Some(i),
-                Block::Parameters => Some(NX + i),
-                Block::Inputs => None,
-            };
-            let eps = column.map(|j| SVector::<f64, NX>::from_fn(|k, _| weights[(k, j)]));
-            DualSVec64::<NX>::new(v, Derivative::new(eps))
+        let f = self.step_at(x, theta, a, |v, j| {
+            let eps =
+                (j < NX + NTHETA).then(|| SVector::<f64, NX>::from_fn(|k, _| weights[(k, j)]));
+            Dual2SVec::<DualSVec64<NX>, NZ>::from_re(DualSVec64::new(v, Derivative::new(eps)))
+                .derivative(j)
         });
-        self.for_each_hessian_block(&z, |p, q, entry| {
-            Self::write_symmetric(out, p, q, |r, c| {
-                (0..NX)
-                    .map(|i| entry(i, r, c).eps.0.as_ref().map_or(0.0, |eps| eps[i]))
-                    .sum()
-            });
-        });
+        out.fill(0.0);
+        for (i, fi) in f.iter().enumerate() {
+            if let Some(second) = &fi.v2.0 {
+                for (entry, v) in out.iter_mut().zip(second.iter()) {
+                    *entry += v.eps.0.as_ref().map_or(0.0, |eps| eps[i]);
+                }
+            }
+        }
         Ok(())
     }
 
