@@ -13,17 +13,17 @@ use crate::figures::{PlotError, solver_colour};
 use crate::score::{MeanSe, Metric};
 
 use super::axes::{Axis, label, number};
-use super::tables::SweepView;
+use super::tables::{SweepView, quantile, values};
 
 /// The axis whose trade-off a MIAC sweep plots.
 pub const LAMBDA_THETA: &str = "cost.lambda_theta";
 
-/// One mean with its standard error along x and y, and what to write beside it.
+/// One point with its bars along x and y (`low..high`), and what to write beside it.
 struct Mark {
     x: f64,
     y: f64,
-    y_se: f64,
-    x_se: f64,
+    x_bar: (f64, f64),
+    y_bar: (f64, f64),
     note: Option<String>,
 }
 
@@ -80,7 +80,16 @@ impl Scale {
 
     fn tick(&self, position: f64) -> String {
         match self {
-            Scale::Linear => format!("{position}"),
+            Scale::Linear => {
+                // Six decimals, trailing zeros dropped: 0.9 rather than 0.8999999999999999.
+                let text = format!("{position:.6}");
+                let text = text.trim_end_matches('0').trim_end_matches('.');
+                if text == "-0" {
+                    "0".to_owned()
+                } else {
+                    text.to_owned()
+                }
+            }
             Scale::Log10 => format!("1e{position:.1}").replace(".0", ""),
             Scale::Evenly(ticks) => {
                 let i = position.round();
@@ -125,10 +134,12 @@ impl Figure<'_> {
                     .iter()
                     .map(|m| {
                         let (x, y) = (self.x_scale.at(m.x), self.y_scale.at(m.y));
-                        let y_lo = self.y_scale.at((m.y - m.y_se).max(m.y * 1e-3));
-                        let y_hi = self.y_scale.at(m.y + m.y_se);
-                        let x_lo = self.x_scale.at((m.x - m.x_se).max(m.x * 1e-3));
-                        let x_hi = self.x_scale.at(m.x + m.x_se);
+                        // A bar that reaches 0 or below on a log scale stops at a thousandth.
+                        let low = |low: f64, at: f64| low.max(at * 1e-3);
+                        let y_lo = self.y_scale.at(low(m.y_bar.0, m.y));
+                        let y_hi = self.y_scale.at(m.y_bar.1);
+                        let x_lo = self.x_scale.at(low(m.x_bar.0, m.x));
+                        let x_hi = self.x_scale.at(m.x_bar.1);
                         (x, y, y_lo, y_hi, x_lo, x_hi)
                     })
                     .collect()
@@ -207,9 +218,19 @@ impl Figure<'_> {
                         ErrorBar::new_horizontal(m.1, m.4, m.0, m.5, colour.stroke_width(1), 6)
                     }),
             )?;
+            // A note where the line's last one was (λθ that change nothing) is left out.
+            let near = |p: (f64, f64), q: (f64, f64)| {
+                ((p.0 - q.0) / (x1 - x0)).abs() < 0.02 && ((p.1 - q.1) / (y1 - y0)).abs() < 0.02
+            };
+            let mut last_note: Option<(f64, f64)> = None;
             for (mark, place) in line.marks.iter().zip(marks) {
                 if let Some(note) = &mark.note {
-                    if place.0.is_finite() && place.1.is_finite() {
+                    let at = (place.0, place.1);
+                    if at.0.is_finite()
+                        && at.1.is_finite()
+                        && !last_note.is_some_and(|l| near(l, at))
+                    {
+                        last_note = Some(at);
                         chart.draw_series(std::iter::once(Text::new(
                             note.clone(),
                             (place.0, place.1),
@@ -242,12 +263,15 @@ pub fn all(view: &SweepView<'_>) -> Result<Vec<(String, String)>, PlotError> {
             let lines = lines(
                 view,
                 a,
-                |scored| scored.summary.metric(*metric).map(|m| (m, None)),
-                |value, (mean_se, _): (MeanSe, Option<MeanSe>)| Mark {
+                |scored| scored.summary.metric(*metric),
+                |value, mean_se: MeanSe| Mark {
                     x: value,
                     y: mean_se.mean,
-                    y_se: mean_se.se.unwrap_or(0.0),
-                    x_se: 0.0,
+                    x_bar: (value, value),
+                    y_bar: {
+                        let se = mean_se.se.unwrap_or(0.0);
+                        (mean_se.mean - se, mean_se.mean + se)
+                    },
                     note: None,
                 },
             );
@@ -273,26 +297,27 @@ pub fn all(view: &SweepView<'_>) -> Result<Vec<(String, String)>, PlotError> {
     }
     if view.task == Task::Miac {
         if let Some(a) = view.axes.iter().position(|axis| axis.path == LAMBDA_THETA) {
+            // Medians and quartiles: a few diverged seeds rule the means of cost.
             let lines = lines(
                 view,
                 a,
                 |scored| {
                     Some((
-                        scored.summary.metric(Metric::Cost)?,
-                        scored.summary.metric(Metric::ThetaTrace),
+                        values(scored, Metric::ThetaTrace),
+                        values(scored, Metric::Cost),
                     ))
                 },
-                |value, (cost, trace): (MeanSe, Option<MeanSe>)| {
-                    let trace = trace.unwrap_or(MeanSe {
-                        mean: f64::NAN,
-                        se: None,
-                        n: 0,
-                    });
+                |value, (trace, cost): (Vec<f64>, Vec<f64>)| {
+                    let quartiles = |v: &[f64]| {
+                        let at = |q| quantile(v, q).unwrap_or(f64::NAN);
+                        (at(0.5), (at(0.25), at(0.75)))
+                    };
+                    let ((x, x_bar), (y, y_bar)) = (quartiles(&trace), quartiles(&cost));
                     Mark {
-                        x: trace.mean,
-                        y: cost.mean,
-                        y_se: cost.se.unwrap_or(0.0),
-                        x_se: trace.se.unwrap_or(0.0),
+                        x,
+                        y,
+                        x_bar,
+                        y_bar,
                         note: Some(format!(" λθ={}", label(&toml::Value::Float(value)))),
                     }
                 },
@@ -307,7 +332,10 @@ pub fn all(view: &SweepView<'_>) -> Result<Vec<(String, String)>, PlotError> {
                 .collect();
             let figure = Figure {
                 name: "tradeoff.svg".to_owned(),
-                title: format!("{}: cost against tr(Σθθ) as λθ grows", view.name),
+                title: format!(
+                    "{}: cost against tr(Σθθ) as λθ grows (medians, bars: quartiles)",
+                    view.name
+                ),
                 x_label: "tr(Σθθ) at the end",
                 y_label: "cost",
                 lines,
