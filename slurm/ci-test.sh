@@ -295,7 +295,35 @@ seeds = 3
 [grid]
 "cost.lambda_theta" = [0.1, 1, 10]
 EOF
-    submit sweep 3 --array=1-3 sweep "$dir/ci-sweep.toml" --out "$dir/slurm-sweep"
+    # Its task 2 fails, once: submit.sh --wait must report the cancelled merge (`sbatch --wait`
+    # would return 0), and one task submitted again must compute only what is missing.
+    cat >"$dir/miac-failing-once" <<EOF
+#!/bin/sh
+if [ "\${SLURM_ARRAY_TASK_ID:-}" = 2 ] && mkdir "$dir/failed-once" 2>/dev/null; then
+    echo "task 2 fails on purpose" >&2
+    exit 3
+fi
+exec "$dir/miac" "\$@"
+EOF
+    chmod +x "$dir/miac-failing-once"
+    local status=0 sweep=(sweep "$dir/ci-sweep.toml" --out "$dir/slurm-sweep") t0
+    local failing=$dir/logs/submit-sweep-failing.out
+    t0=$(date +%s.%N)
+    MIAC=$dir/miac-failing-once MIAC_SLURM_DIR=$dir/jobs slurm/submit.sh --wait --array=1-3 \
+        --cpus-per-task=1 "${sweep[@]}" >"$failing" 2>&1 || status=$?
+    if [[ $status != 2 ]] || ! grep -q '^  task 2: FAILED' "$failing"; then
+        fail "a failed task did not fail the sweep's submission (exit $status): $(cat "$failing")"
+    fi
+    say "sweep: array of 3 shards, task 2 failing, the merge cancelled in $(seconds_since "$t0") s"
+    mkdir "$dir/jobs/failing"
+    mv "$dir"/jobs/miac-sweep-* "$dir/jobs/failing/"
+    submit sweep 1 --array=1 "${sweep[@]}"
+    local again rollouts resumed
+    again=$(grep -h '(shard 1/1)' "$dir"/jobs/miac-sweep-*_1.out)
+    read -r rollouts resumed < <(sed -n 's/.*, \([0-9]*\) rollouts (\([0-9]*\) resumed.*/\1 \2/p' \
+        <<<"$again")
+    ((resumed > 0 && resumed < rollouts)) ||
+        fail "the task submitted again should resume all but the failed task's rollouts: $again"
     run_locally sweep "$dir/ci-sweep.toml" --out "$dir/local-sweep"
     swept=$(same_files "$dir/local-sweep" "$dir/slurm-sweep")
     [[ -s $dir/slurm-sweep/sweep.csv ]] || fail "the sweep's merge wrote no sweep.csv"
