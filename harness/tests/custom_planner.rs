@@ -107,6 +107,6 @@ fn an_unregistered_solver_name_is_refused_with_the_known_ones() {
     let err = Experiment::from_toml(&text, &Registry::builtin()).unwrap_err();
     assert_eq!(
         err.to_string(),
-        "solvers: \"bang-bang+ekf\" is not available; known: bilqr, random+ekf, regression, mpc+ekf, mpc+regression"
+        "solvers: \"bang-bang+ekf\" is not available; known: bilqr, random+ekf, regression, mpc+ekf, mpc+regression, mpc+oracle"
     );
 }
