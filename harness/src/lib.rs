@@ -9,7 +9,7 @@
 //! | [`fs`], [`serde_float`] | atomic file writes and temporary files; floats in JSON |
 //! | [`figures`] | what every picture shares: the solvers' colours |
 //! | [`streams`] | the random streams of (experiment, seed, purpose) |
-//! | [`registry`] | solver names and how each is built |
+//! | [`registry`] | solver and plant names and how each is built |
 //! | [`experiment`] | the TOML schema, checked: [`Experiment`], [`Cell`], [`Task`] |
 //! | [`rollout`](mod@rollout) | one episode of one solver on one seed, and its observers |
 //! | [`score`], [`paired`] | the metrics of a seed, summaries over seeds, paired sign tests |
@@ -29,12 +29,15 @@
 /// The crates a planner written elsewhere implements against, at the versions the harness uses.
 pub use {domains, nalgebra, rand, rand_chacha, solvers};
 
-/// What a planner written in another crate needs, at the harness's versions of every crate:
-/// `use harness::prelude::*;`. A crate that depends on `harness` alone builds with it.
+/// What a planner or a plant written in another crate needs, at the harness's versions of every
+/// crate: `use harness::prelude::*;`. A crate that depends on `harness` alone builds with it.
 pub mod prelude {
     pub use crate::experiment::{Experiment, load_experiment};
     pub use crate::registry::{self, NotApplicable, Registry, SolverContext};
-    pub use domains::{Bounds, Plant, PlantSpec};
+    pub use domains::{
+        Bounds, Description, Dims, DualNumber, Gaussian, Observability, Plant, PlantSpec, Quantity,
+        Sketch, SmoothDynamics, SmoothPlant, sample_gaussian,
+    };
     pub use nalgebra::{self, DMatrix, DVector};
     pub use rand::{self, Rng, RngCore};
     pub use solvers::{

@@ -13,12 +13,7 @@
 
 use std::f64::consts::{FRAC_PI_2, PI};
 
-use harness::domains::{
-    Bounds, Description, Dims, DualNumber, Gaussian, Observability, Plant, PlantSpec, Quantity,
-    Sketch, SmoothDynamics, SmoothPlant, sample_gaussian,
-};
-use harness::nalgebra::{DMatrix, DVector};
-use harness::rand::RngCore;
+use harness::prelude::*;
 
 /// `δt`, seconds per step.
 const DT: f64 = 0.05;

@@ -187,8 +187,8 @@ pub(super) fn log_status(stream: &RecordingStream, summaries: &[Summary]) {
     }
     document.push_str(
         "\nThe colours of every view. Parameters: the estimate, its ±2σ band faded, the truth \
-         white. States and cart-poles: the truth, the belief mean faded; the cart-pole's window \
-         follows the cart (a tick a metre). Inputs: the bounds grey.\n",
+         white. States and drawings: the truth, the belief mean faded; a drawing's window \
+         follows the plant (the cart-pole's track has a tick a metre). Inputs: the bounds grey.\n",
     );
     row(
         stream,
