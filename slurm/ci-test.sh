@@ -263,7 +263,7 @@ run_test() {
     trap 'exit 130' INT TERM
     local host address
     host=$(hostname)
-    address=$(getent ahostsv4 "$host" | awk 'NR == 1 { print $1 }')
+    address=$(getent ahostsv4 "$host" | awk 'NR == 1 { print $1 }') || true
     [[ $address == 127.* ]] || fail "host name $host resolves to ${address:-nothing}, not 127.x"
     stop_leftovers
     write_configuration
@@ -340,7 +340,7 @@ if [[ ${1:-} == --in-namespace ]]; then
     exit
 fi
 install_slurm "${TMPDIR:-/tmp}/miac-slurm-ci-apt.log"
-address=$(getent ahostsv4 "$(hostname)" | awk 'NR == 1 { print $1 }')
+address=$(getent ahostsv4 "$(hostname)" | awk 'NR == 1 { print $1 }') || true
 if [[ $address == 127.* ]]; then
     run_test
 else
