@@ -196,9 +196,9 @@ start_daemons() {
     daemons+=("slurmd $!")
     until_ready 30 "the node" sh -c 'sinfo -h -n localhost -o %T | grep -qx idle'
     say "munged, slurmctld and slurmd up in $(seconds_since "$t0") s ($(sinfo --version))"
-    local listening
+    local listening ports=":($ctld_port|$slurmd_port)\$"
     if command -v ss >/dev/null; then
-        listening=$(ss -ltnH | awk -v port=":($ctld_port|$slurmd_port)\$" '$4 ~ port { print $4 }')
+        listening=$(ss -ltnH | awk -v port="$ports" '$4 ~ port { print $4 }') || true
         [[ -n $listening ]] || fail "nothing listens on ports $ctld_port and $slurmd_port"
         if grep -qv '^127\.' <<<"$listening"; then
             fail "a Slurm daemon listens beyond 127.0.0.1: $(tr '\n' ' ' <<<"$listening")"
@@ -220,7 +220,7 @@ submit() {
     }
     say "$name: array of $count shards and the merge job in $(seconds_since "$t0") s"
     logs=("$dir"/jobs/miac-"$name"-*_*.out)
-    shards=$(grep -ho '(shard [0-9]*/[0-9]*)' "${logs[@]}" | sort -V | tr '\n' ' ')
+    shards=$(grep -ho '(shard [0-9]*/[0-9]*)' "${logs[@]}" | sort -V | tr '\n' ' ') || true
     expected=$(for ((i = 1; i <= count; i++)); do printf '(shard %d/%d) ' "$i" "$count"; done)
     [[ ${#logs[@]} == "$count" && $shards == "$expected" ]] ||
         fail "$name: expected $count task logs with shards 1/$count … $count/$count," \
@@ -319,10 +319,10 @@ EOF
     mv "$dir"/jobs/miac-sweep-* "$dir/jobs/failing/"
     submit sweep 1 --array=1 "${sweep[@]}"
     local again rollouts resumed
-    again=$(grep -h '(shard 1/1)' "$dir"/jobs/miac-sweep-*_1.out)
+    again=$(grep -h '(shard 1/1)' "$dir"/jobs/miac-sweep-*_1.out) || true
     read -r rollouts resumed < <(sed -n 's/.*, \([0-9]*\) rollouts (\([0-9]*\) resumed.*/\1 \2/p' \
-        <<<"$again")
-    ((resumed > 0 && resumed < rollouts)) ||
+        <<<"$again") || true
+    ((${resumed:-0} > 0 && ${resumed:-0} < ${rollouts:-0})) ||
         fail "the task submitted again should resume all but the failed task's rollouts: $again"
     run_locally sweep "$dir/ci-sweep.toml" --out "$dir/local-sweep"
     swept=$(same_files "$dir/local-sweep" "$dir/slurm-sweep")

@@ -115,7 +115,7 @@ echo "merge job $merge_job submitted"
 # exit code is 0 and `sbatch --wait` returns 0. The job's own state says whether it completed; it
 # is polled more rarely as the wait grows (a tenth of it, up to 30 s and to half of MinJobAge, the
 # time a finished job's record is kept).
-keep=$(scontrol show config | awk '$1 == "MinJobAge" { print $3 + 0 }')
+keep=$(scontrol show config | awk '$1 == "MinJobAge" { print $3 + 0 }') || keep=4
 waited=0
 while :; do
     read -r state exit_code < <(scontrol -o show job "$merge_job" 2>/dev/null |
