@@ -130,11 +130,16 @@ while :; do
         exit 0
         ;;
     *)
-        echo "merge job $merge_job ended $state (exit code $exit_code);" \
-            "the tasks that did not complete:" >&2
         task='.* ArrayTaskId=\([0-9]*\) .* JobState=\([A-Z_]*\) .* ExitCode=\([0-9:]*\) .*'
-        scontrol -o show job "$array_job" 2>/dev/null | grep -v 'JobState=COMPLETED' |
-            sed -n "s/$task/  task \\1: \\2, exit code \\3/p" >&2
+        failed=$(scontrol -o show job "$array_job" 2>/dev/null | grep -v 'JobState=COMPLETED' |
+            sed -n "s/$task/  task \\1: \\2, exit code \\3/p") || true
+        if [[ -n $failed ]]; then
+            echo "merge job $merge_job ended $state; the tasks that did not complete:" >&2
+            echo "$failed" >&2
+        else
+            echo "merge job $merge_job ended $state (exit code $exit_code) after every task" \
+                "had completed; its log is $jobs_dir/miac-$command-merge-$merge_job.out" >&2
+        fi
         die "the merge did not run to completion; the jobs' logs are in $jobs_dir/"
         ;;
     esac
