@@ -1,8 +1,10 @@
 #!/usr/bin/env bash
 # CI's Slurm test: a one-node Slurm cluster on 127.0.0.1 runs `miac reproduce --seeds 4` as an
 # 8-task array through slurm/submit.sh, with the dependent merge job, then a sweep of three points
-# as a 3-task array, and each merged folder must hold the bytes of a local run, every file but the
-# timings.json files, which hold wall times (harness/tests/reproduce.rs leaves out the same).
+# as a 3-task array whose task 2 fails once (submit.sh --wait must say so), submitted again as one
+# task. Each merged folder must hold the bytes of a local run, every file but the timings.json
+# files, which hold wall times (harness/tests/reproduce.rs leaves out the same). Bad arguments to
+# submit.sh must be refused first.
 #
 # It installs Debian's Slurm and MUNGE (slurmctld slurmd slurm-client munge) if they are missing,
 # then starts munged, slurmctld and slurmd as root without systemd, each with its configuration,
