@@ -1,6 +1,7 @@
-//! `miac reproduce`: every cell of the paper's Tables I and II, the cart-pole upright block and the
-//! time-varying run of docs/spec.md §5, each resumed from its per-seed files, then the two tables with
-//! the paired comparisons, the plots and the time-varying summary in one results folder.
+//! `miac reproduce`: every cell of the paper's Tables I and II, the cart-pole upright and aircraft
+//! trim blocks and the time-varying run of docs/spec.md §5, each resumed from its per-seed files,
+//! then the two tables with the paired comparisons, the plots and the time-varying summary in one
+//! results folder.
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
