@@ -196,7 +196,8 @@ fn timings_json(experiment: &Experiment, results: &ExperimentResults) -> io::Res
                     .zip(&scored.planning_time)
                     .filter_map(|(s, t)| t.map(|t| (s.steps_completed, t.as_secs_f64())))
             };
-            let total: f64 = timed().map(|(_, t)| t).sum();
+            // From +0.0: `sum` starts at −0.0, which a merge (no seed timed) would write.
+            let total: f64 = timed().fold(0.0, |sum, (_, t)| sum + t);
             let steps: usize = timed().map(|(steps, _)| steps).sum();
             SolverTimes {
                 solver,
