@@ -145,7 +145,7 @@ impl SmoothDynamics<4, 1, 1, 6> for CartPole {
                 Quantity::new("psi_dot", "ψ̇", "rad/s"),
             ],
             parameters: vec![Quantity::new("m_p", "m_p", "kg")],
-            inputs: vec![Quantity::new("a", "a", "N")],
+            inputs: vec![Quantity::new("a0", "a[0]", "N")],
         }
     }
 

@@ -660,7 +660,7 @@ fn recording_opens_on_a_blueprint_that_overlays_every_solver_that_applied() {
         ("m_p (kg): estimate ± 2σ", &["theta", "m_p"][..]),
         ("tr(Σθθ)", &["theta_trace"]),
         ("log p(θ̂)", &["log_p"]),
-        ("input a[0] and its bounds", &["action", "a0"]),
+        ("input a[0] (N) and its bounds", &["action", "a0"]),
         ("planner iterations", &["plan", "iterations"]),
         ("ψ (rad)", &["state", "psi"]),
     ] {

@@ -118,8 +118,8 @@ impl Applied<'_> {
             self.series("tr(Σθθ)", self.each(|_| true, |p| &p.theta_trace)),
             self.series("log p(θ̂)", self.each(|s| s.log_p, |p| &p.log_p)),
         ];
-        for i in 0..layout.lower.len() {
-            let name = format!("input a[{i}] and its bounds");
+        for (i, (_, label)) in layout.labels.inputs.iter().enumerate() {
+            let name = format!("input {label} and its bounds");
             views.push(self.series(&name, self.each(stepped, |p| &p.inputs[i])));
         }
         views.push(self.series("planner iterations", self.each(stepped, |p| &p.iterations)));

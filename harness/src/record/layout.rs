@@ -37,6 +37,7 @@ pub(super) struct Miac {
 pub(super) struct Labels {
     pub(super) states: Vec<(String, String)>,
     pub(super) thetas: Vec<(String, String)>,
+    pub(super) inputs: Vec<(String, String)>,
     /// The plant's `δt` in seconds.
     pub(super) dt: f64,
     /// Whether the plant draws itself: then each solver has a 2-D view of it.
@@ -57,6 +58,7 @@ impl Labels {
         Self {
             states: named(&description.states),
             thetas: named(&description.parameters),
+            inputs: named(&description.inputs),
             dt: spec.time_step,
             drawn: plant.sketch(&mean[..nx], &mean[nx..]).is_some(),
         }
@@ -247,6 +249,7 @@ mod tests {
             let labels = Labels::of(plant.as_ref());
             assert_eq!(labels.states.len(), dims.nx, "{domain}");
             assert_eq!(labels.thetas.len(), dims.ntheta, "{domain}");
+            assert_eq!(labels.inputs.len(), dims.na, "{domain}");
             assert_eq!(labels.drawn, domain.starts_with("cartpole"), "{domain}");
         }
     }
