@@ -28,6 +28,7 @@ const SUCCESS_BAND: f64 = 12.0 * PI / 180.0;
 /// The pendulum's equations; its numbers are in [`build`].
 struct Pendulum;
 
+// nx = 2 states, nθ = 2 parameters, na = 1 input, and nz = 2 + 2 + 1 (checked when built).
 impl SmoothDynamics<2, 2, 1, 5> for Pendulum {
     fn step<D: DualNumber>(&self, x: &[D; 2], theta: &[D; 2], a: &[D; 1]) -> [D; 2] {
         let ([angle, rate], [length, damping], [torque]) = (*x, *theta, *a);
