@@ -18,6 +18,9 @@ fn every_registered_plant_has_exact_derivatives() {
         "aircraft-full",
         "aircraft-partial",
     ] {
-        assert!(checked.iter().any(|c| c == name), "{name} unchecked: {checked:?}");
+        assert!(
+            checked.iter().any(|c| c == name),
+            "{name} unchecked: {checked:?}"
+        );
     }
 }
