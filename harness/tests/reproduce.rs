@@ -145,7 +145,8 @@ fn resumed_runs_end_with_the_bytes_of_a_clean_run() {
     for line in [
         "table1-cartpole-full: 9 rollouts (8 resumed) in",
         "recomputed 0 stale and 1 corrupt",
-        "table2-cartpole-full: 12 rollouts (11 resumed) in",
+        // Five solvers (the oracle among them) on three seeds.
+        "table2-cartpole-full: 15 rollouts (14 resumed) in",
         "recomputed 1 stale and 0 corrupt",
         "time-varying: 6 rollouts (5 resumed) in",
     ] {
@@ -204,8 +205,8 @@ fn recording_changes_no_result_and_a_resumed_run_records_only_what_is_missing() 
         .map(|e| e.unwrap().path())
         .collect();
     files.sort();
-    // One recording of seed 1 per cell: ten cells.
-    assert_eq!(files.len(), 10, "{files:?}");
+    // One recording of seed 1 per cell.
+    assert_eq!(files.len(), harness::paper::CELLS.len(), "{files:?}");
     for file in &files {
         assert!(file.to_str().unwrap().ends_with("-seed-1.rrd"), "{file:?}");
         harness::record::has_footer(file).unwrap();
