@@ -359,9 +359,14 @@ fn syntax_error(text: &str, error: &toml::de::Error) -> ConfigError {
     }
 }
 
-fn check_name(name: &str) -> Result<(), ConfigError> {
-    let allowed = |c: char| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.');
-    if name.is_empty() || name.starts_with('.') || !name.chars().all(allowed) {
+/// Whether `c` may stand in a name that names a folder.
+pub(crate) fn allowed_in_name(c: char) -> bool {
+    c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.')
+}
+
+/// A name of a results folder: letters, digits, '-', '_' and '.', not first.
+pub(crate) fn check_name(name: &str) -> Result<(), ConfigError> {
+    if name.is_empty() || name.starts_with('.') || !name.chars().all(allowed_in_name) {
         return Err(invalid(
             "name",
             format!(

@@ -191,10 +191,8 @@ fn the_tidy_table_has_a_row_per_point_solver_and_seed_and_shards_merge_to_one_ru
 
     // A second run resumes every unit and rewrites the same bytes.
     let again = succeeded(&miac_sweep(&sweep, &whole, &["--threads", "1"]));
-    assert!(
-        again.contains("(24 resumed)") || again.matches("(6 resumed)").count() == 4,
-        "{again}"
-    );
+    // A line per point: 2 solvers × 3 seeds, all resumed.
+    assert_eq!(again.matches("(6 resumed)").count(), 4, "{again}");
     let copy = dir.join("copy");
     succeeded(&miac_sweep(&sweep, &copy, &["--threads", "1"]));
     assert_same_results(&whole, &copy);

@@ -8,8 +8,7 @@ use std::time::{Duration, Instant};
 
 use thiserror::Error;
 
-pub use crate::batch::Part;
-use crate::batch::{Batch, BatchCell, BatchError, run_batch};
+use crate::batch::{Batch, BatchCell, BatchError, Part, run_batch};
 use crate::experiment::LoadError;
 use crate::fs::{WriteError, write_atomic};
 use crate::registry::Registry;

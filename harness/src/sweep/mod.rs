@@ -36,7 +36,7 @@ use toml_edit::DocumentMut;
 pub use axes::{Axis, AxisError, Dimension};
 
 use crate::batch::{Batch, BatchCell, BatchError, Part, run_batch};
-use crate::experiment::{ConfigError, Experiment, Task};
+use crate::experiment::{ConfigError, Experiment, Task, allowed_in_name, check_name};
 use crate::fs::{WriteError, write_atomic};
 use crate::registry::Registry;
 use crate::run::{ObserveRuns, RunOptions};
@@ -128,17 +128,7 @@ pub fn load_sweep(
     };
     let text = read(path)?;
     let file: SweepFile = toml::from_str(&text).map_err(|e| invalid(one_line(&e.to_string())))?;
-    if file.name.is_empty()
-        || !file
-            .name
-            .chars()
-            .all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c))
-    {
-        return Err(invalid(format!(
-            "name: {:?} is not allowed: it names a folder, so use letters, digits, '-', '_' and '.'",
-            file.name
-        )));
-    }
+    check_name(&file.name).map_err(|e| invalid(e.to_string()))?;
     let folder = path.parent().unwrap_or(Path::new("."));
     let bases: Vec<(String, String)> = match &file.base {
         BaseFile::Path(base) => vec![(base.display().to_string(), read(&folder.join(base))?)],
@@ -194,9 +184,13 @@ pub fn load_sweep(
         }
         Ok::<_, String>(experiment)
     };
-    // Each value alone first, so that an error names the axis and the value at fault.
+    // Each base and each value alone first, so that an error names the axis and the value at
+    // fault; the bases' own names name the points.
+    let mut base_names = Vec::with_capacity(bases.len());
     for (base_name, base) in &bases {
-        configure(base, &[], None).map_err(|e| invalid(format!("base {base_name}: {e}")))?;
+        let base_experiment =
+            configure(base, &[], None).map_err(|e| invalid(format!("base {base_name}: {e}")))?;
+        base_names.push(base_experiment.name);
         for axis in dimensions.iter().flat_map(|d| &d.axes) {
             for value in &axis.values {
                 configure(base, &[(axis, value)], None)
@@ -206,22 +200,28 @@ pub fn load_sweep(
     }
     let mut axes_list: Vec<Axis> = Vec::new();
     if bases.len() > 1 {
+        let mut values: Vec<toml::Value> = Vec::new();
+        for name in &base_names {
+            let value = toml::Value::String(name.clone());
+            if !values.contains(&value) {
+                values.push(value);
+            }
+        }
         axes_list.push(Axis {
             path: BASE_AXIS.to_owned(),
-            values: Vec::new(),
+            values,
         });
     }
     axes_list.extend(dimensions.iter().flat_map(|d| d.axes.iter().cloned()));
     let mut points = Vec::new();
-    for (_, base) in &bases {
+    for ((_, base), base_name) in bases.iter().zip(&base_names) {
         for combination in axes::grid(&dimensions) {
             let levels: Vec<(&Axis, &toml::Value)> = dimensions
                 .iter()
                 .zip(&combination)
                 .flat_map(|(d, &i)| d.axes.iter().map(move |a| (a, &a.values[i])))
                 .collect();
-            let base_experiment = configure(base, &[], None).map_err(|e| invalid(e))?;
-            let mut name = base_experiment.name.clone();
+            let mut name = base_name.clone();
             for (axis, value) in &levels {
                 name += &format!(".{}-{}", axis.short_name(), name_part(&axes::label(value)));
             }
@@ -236,10 +236,7 @@ pub fn load_sweep(
                 .map_err(|e| invalid(format!("point {} ({}): {e}", name, describe())))?;
             let mut point_levels = Vec::new();
             if bases.len() > 1 {
-                point_levels.push((
-                    BASE_AXIS.to_owned(),
-                    toml::Value::String(base_experiment.name.clone()),
-                ));
+                point_levels.push((BASE_AXIS.to_owned(), toml::Value::String(base_name.clone())));
             }
             point_levels.extend(levels.iter().map(|(a, v)| (a.path.clone(), (*v).clone())));
             if points
@@ -255,18 +252,6 @@ pub fn load_sweep(
                 levels: point_levels,
             });
         }
-    }
-    if bases.len() > 1 {
-        axes_list[0].values =
-            points
-                .iter()
-                .map(|p| p.levels[0].1.clone())
-                .fold(Vec::new(), |mut distinct, v| {
-                    if !distinct.contains(&v) {
-                        distinct.push(v);
-                    }
-                    distinct
-                });
     }
     let first = &points[0].experiment;
     let (reference, task) = (first.reference.clone(), first.cell.task);
@@ -295,13 +280,7 @@ fn one_line(message: &str) -> String {
 fn name_part(label: &str) -> String {
     label
         .chars()
-        .map(|c| {
-            if c.is_ascii_alphanumeric() || "-_.".contains(c) {
-                c
-            } else {
-                '_'
-            }
-        })
+        .map(|c| if allowed_in_name(c) { c } else { '_' })
         .collect()
 }
 
