@@ -2,6 +2,7 @@
 //! the solvers and seeds to run on it (docs/spec.md §5). Everything is checked on load, and every error is
 //! one line that names the field and what is allowed.
 
+use std::collections::BTreeMap;
 use std::io;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -39,6 +40,9 @@ pub enum ConfigError {
     UnknownName(#[from] UnknownName),
     #[error(transparent)]
     Settings(#[from] SettingsError),
+    /// A solver's own settings table, `[planner."<solver>"]`, that it does not accept.
+    #[error("{0}")]
+    OwnSettings(String),
 }
 
 fn invalid(field: impl Into<String>, problem: impl Into<String>) -> ConfigError {
@@ -154,6 +158,9 @@ struct ExperimentFile {
     bilqr: BilqrSettings,
     #[serde(default)]
     mpc: MpcSettings,
+    /// The tables of solvers registered with settings of their own, `[planner."<solver>"]`.
+    #[serde(default)]
+    planner: BTreeMap<String, toml::Table>,
 }
 
 #[derive(Deserialize)]
@@ -205,6 +212,7 @@ impl Experiment {
         let cost = build_cost(file.cost, plant.as_mut())?;
         file.bilqr.validate()?;
         file.mpc.validate()?;
+        check_own_settings(&file.planner, &file.bilqr, &file.mpc, registry)?;
         let parameter_jumps = build_jumps(&file.plant.parameter_jumps, plant.as_ref(), steps)?;
         let streams = file.streams.unwrap_or_else(|| {
             format!(
@@ -231,6 +239,7 @@ impl Experiment {
                 settings: PlannerSettings {
                     bilqr: file.bilqr,
                     mpc: file.mpc,
+                    own: file.planner,
                 },
                 steps,
                 parameter_jumps,
@@ -332,8 +341,9 @@ pub fn load_experiment(
     Ok(experiment)
 }
 
-/// The name a unit enum (domain, observability, task, termination) has in experiment and result
-/// files, read from its serde derive so that the two never disagree.
+/// The name a value serialised as a string has in experiment and result files: a unit enum's
+/// (observability, task, termination) read from its serde derive, so that the two never disagree,
+/// and a string (a domain's registered name) as it is.
 pub fn file_name_of(value: &impl Serialize) -> String {
     match serde_json::to_value(value) {
         Ok(serde_json::Value::String(name)) => name,
@@ -374,6 +384,48 @@ pub(crate) fn check_name(name: &str) -> Result<(), ConfigError> {
                  and '.', not first"
             ),
         ));
+    }
+    Ok(())
+}
+
+/// Each `[planner."<solver>"]` table names a solver registered with settings of its own, and
+/// holds settings it accepts.
+fn check_own_settings(
+    own: &BTreeMap<String, toml::Table>,
+    bilqr: &BilqrSettings,
+    mpc: &MpcSettings,
+    registry: &Registry,
+) -> Result<(), ConfigError> {
+    let settings = PlannerSettings {
+        bilqr: bilqr.clone(),
+        mpc: mpc.clone(),
+        own: own.clone(),
+    };
+    for solver in own.keys() {
+        let takes_settings = registry.get(solver).is_ok_and(|e| e.has_settings());
+        if !takes_settings {
+            let with_settings: Vec<&str> = registry
+                .entries()
+                .filter(|e| e.has_settings())
+                .map(|e| e.name())
+                .collect();
+            return Err(invalid(
+                format!("planner.{solver:?}"),
+                format!(
+                    "no solver of that name reads settings of its own here (bilqr and mpc read \
+                     [bilqr] and [mpc]); those that do: {}",
+                    match with_settings.is_empty() {
+                        true => "none".to_owned(),
+                        false => with_settings.join(", "),
+                    }
+                ),
+            ));
+        }
+    }
+    for entry in registry.entries() {
+        entry
+            .check_settings(&settings)
+            .map_err(|e| ConfigError::OwnSettings(e.0))?;
     }
     Ok(())
 }

@@ -17,6 +17,7 @@
 //! | [`shards`] | a fixed, cost-balanced split of (cell, seed) units among processes |
 //! | [`writers`] | who writes a results folder: registrations, refusals, take-overs |
 //! | [`seed_files`] | per-seed result files and their fingerprint, for resuming |
+//! | [`trajectories`] | per-step trajectories of a run (`--trajectories`), kept per seed |
 //! | [`output`] | the result files of a run: JSON, CSV, Markdown |
 //! | [`batch`] | many cells as one command: resumed, sharded or merged |
 //! | [`record`] | Rerun recordings (feature `record`) |
@@ -33,7 +34,7 @@ pub use {domains, nalgebra, rand, rand_chacha, solvers};
 /// crate: `use harness::prelude::*;`. A crate that depends on `harness` alone builds with it.
 pub mod prelude {
     pub use crate::experiment::{Experiment, load_experiment};
-    pub use crate::registry::{self, NotApplicable, Registry, SolverContext};
+    pub use crate::registry::{self, NotApplicable, Registry, SolverContext, SolverSettings};
     pub use domains::{
         Bounds, Description, Dims, DualNumber, Gaussian, Observability, Plant, PlantSpec, Quantity,
         Sketch, SmoothDynamics, SmoothPlant, sample_gaussian,
@@ -41,7 +42,8 @@ pub mod prelude {
     pub use nalgebra::{self, DMatrix, DVector};
     pub use rand::{self, Rng, RngCore};
     pub use solvers::{
-        Belief, Estimator, Plan, PlanError, PlanReport, Planner, PredictedHorizon, Termination,
+        Belief, Estimator, Plan, PlanError, PlanReport, Planner, PredictedHorizon, SettingsError,
+        Termination,
     };
 }
 
@@ -66,6 +68,7 @@ pub mod serde_float;
 pub mod shards;
 pub mod streams;
 pub mod sweep;
+pub mod trajectories;
 pub mod writers;
 
 pub use experiment::{
@@ -73,7 +76,9 @@ pub use experiment::{
 };
 #[cfg(feature = "record")]
 pub use record::{RecordOptions, Recorder, RecordingReport, Recordings, SeedList};
-pub use registry::{NotApplicable, PlannerSettings, Registry, Solver, SolverContext, SolverEntry};
+pub use registry::{
+    NotApplicable, PlannerSettings, Registry, Solver, SolverContext, SolverEntry, SolverSettings,
+};
 pub use rollout::{
     Failure, FailureKind, NoObserver, Rollout, RolloutObserver, StepRecord, rollout,
 };

@@ -110,3 +110,148 @@ fn an_unregistered_solver_name_is_refused_with_the_known_ones() {
         "solvers: \"bang-bang+ekf\" is not available; known: bilqr, random+ekf, regression, mpc+ekf, mpc+regression, mpc+oracle"
     );
 }
+
+/// The same input every step: `fraction` of the way from the lower bound to the upper.
+struct Constant {
+    action: harness::nalgebra::DVector<f64>,
+}
+
+impl Planner for Constant {
+    fn plan(&mut self, _: &Belief, _: usize, _: &mut dyn RngCore) -> Result<Plan, PlanError> {
+        Ok(Plan::not_iterative(self.action.clone()))
+    }
+}
+
+/// `constant+ekf`'s own table, `[planner."constant+ekf"]`.
+#[derive(serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+struct ConstantSettings {
+    fraction: f64,
+}
+
+impl Default for ConstantSettings {
+    fn default() -> Self {
+        Self { fraction: 1.0 }
+    }
+}
+
+impl harness::SolverSettings for ConstantSettings {
+    fn validate(&self) -> Result<(), harness::solvers::SettingsError> {
+        match (0.0..=1.0).contains(&self.fraction) {
+            true => Ok(()),
+            false => Err(harness::solvers::SettingsError {
+                field: "fraction".into(),
+                value: self.fraction.to_string(),
+                allowed: "a number from 0 to 1".into(),
+            }),
+        }
+    }
+}
+
+fn with_settings() -> Registry {
+    Registry::builtin().with_settings(
+        "constant+ekf",
+        |c, settings: &ConstantSettings| {
+            let Bounds { lower, upper } = &c.plant.spec().bounds;
+            Ok(Box::new(Constant {
+                action: lower + (upper - lower) * settings.fraction,
+            }))
+        },
+        registry::ekf,
+    )
+}
+
+fn with_table(table: &str) -> String {
+    experiment_toml("cartpole", "full", "sysid", &["constant+ekf"], 2) + table
+}
+
+#[test]
+fn a_planner_reads_its_own_table_of_the_experiment_file() {
+    let registry = with_settings();
+    let inputs = |text: &str| -> (Vec<f64>, f64, f64) {
+        let e = Experiment::from_toml(text, &registry).unwrap();
+        let bounds = &e.cell.plant.spec().bounds;
+        let (lower, upper) = (bounds.lower[0], bounds.upper[0]);
+        let rollout = common::rollout_of(&e, &registry, "constant+ekf", 0);
+        (
+            rollout.steps.iter().map(|s| s.action[0]).collect(),
+            lower,
+            upper,
+        )
+    };
+    let (halfway, lower, upper) = inputs(&with_table(
+        "\n[planner.\"constant+ekf\"]\nfraction = 0.5\n",
+    ));
+    assert!(
+        halfway.iter().all(|a| *a == (lower + upper) / 2.0),
+        "{halfway:?}"
+    );
+    // Without its table it runs its defaults.
+    let (default, _, upper) = inputs(&with_table(""));
+    assert!(default.iter().all(|a| *a == upper), "{default:?}");
+}
+
+#[test]
+fn a_bad_own_setting_is_one_error_naming_the_field() {
+    let registry = with_settings();
+    let error = |table: &str| {
+        Experiment::from_toml(&with_table(table), &registry)
+            .unwrap_err()
+            .to_string()
+    };
+    assert_eq!(
+        error("\n[planner.\"constant+ekf\"]\nfraction = 2.0\n"),
+        "planner.\"constant+ekf\".fraction = 2 is out of range: a number from 0 to 1"
+    );
+    let unknown = error("\n[planner.\"constant+ekf\"]\nfractoin = 0.5\n");
+    assert!(
+        unknown.starts_with("planner.\"constant+ekf\": unknown field `fractoin`"),
+        "{unknown}"
+    );
+    let wrong_type = error("\n[planner.\"constant+ekf\"]\nfraction = \"half\"\n");
+    assert!(
+        wrong_type.starts_with("planner.\"constant+ekf\": invalid type: string \"half\""),
+        "{wrong_type}"
+    );
+    assert_eq!(
+        error("\n[planner.bilqr]\nhorizon = 5\n"),
+        "planner.\"bilqr\": no solver of that name reads settings of its own here (bilqr and \
+         mpc read [bilqr] and [mpc]); those that do: constant+ekf"
+    );
+}
+
+#[test]
+fn a_sweep_sets_a_planners_own_setting_by_path() {
+    let dir = common::scratch_dir("own-settings-sweep");
+    let base = dir.join("base.toml");
+    std::fs::write(&base, with_table("")).unwrap();
+    let sweep = dir.join("fractions.toml");
+    std::fs::write(
+        &sweep,
+        "name = \"fractions\"\nbase = \"base.toml\"\n\n[grid]\n\"planner.constant+ekf.fraction\" = [0.25, 0.75]\n",
+    )
+    .unwrap();
+    let loaded = harness::sweep::load_sweep(&sweep, &with_settings(), None).unwrap();
+    let fractions: Vec<f64> = loaded
+        .points
+        .iter()
+        .map(|p| {
+            p.experiment.cell.settings.own["constant+ekf"]["fraction"]
+                .as_float()
+                .unwrap()
+        })
+        .collect();
+    assert_eq!(fractions, [0.25, 0.75]);
+    std::fs::write(
+        &sweep,
+        "name = \"fractions\"\nbase = \"base.toml\"\n\n[grid]\n\"planner.constant+ekf.fraction\" = [0.5, 3]\n",
+    )
+    .unwrap();
+    let err = harness::sweep::load_sweep(&sweep, &with_settings(), None)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("axis planner.constant+ekf.fraction = 3: planner.\"constant+ekf\".fraction = 3 is out of range"),
+        "{err}"
+    );
+}

@@ -13,7 +13,7 @@ pub struct SettingsError {
     /// The value given, as text.
     pub value: String,
     /// The range the field allows.
-    pub allowed: &'static str,
+    pub allowed: String,
 }
 
 /// The backward pass's model of the belief dynamics `F` (docs/design.md, "Backward pass").
@@ -132,7 +132,7 @@ fn check_count(field: &str, value: usize, max: usize) -> Result<(), SettingsErro
         Err(SettingsError {
             field: field.to_owned(),
             value: value.to_string(),
-            allowed: "a whole number from 1 to 1000",
+            allowed: format!("a whole number from 1 to {max}"),
         })
     }
 }
@@ -144,7 +144,7 @@ fn check_tolerance(field: &str, value: f64) -> Result<(), SettingsError> {
         Err(SettingsError {
             field: field.to_owned(),
             value: value.to_string(),
-            allowed: "a finite number > 0",
+            allowed: "a finite number > 0".into(),
         })
     }
 }
@@ -162,7 +162,7 @@ fn check_number(
         Err(SettingsError {
             field: field.to_owned(),
             value: value.to_string(),
-            allowed,
+            allowed: allowed.into(),
         })
     }
 }

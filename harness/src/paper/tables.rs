@@ -11,13 +11,10 @@ use crate::experiment::Task;
 use crate::experiment::file_name_of;
 use crate::output::{mean_se, significant, table_header, table_row};
 use crate::paired::{PairedComparison, p_value};
-use crate::registry::ORACLE;
+use crate::registry::{BILQR, ORACLE};
 use crate::run::{CellResults, ScoredSolver};
 use crate::score::Metric;
 use crate::score::{DIVERGENCE_THRESHOLD, MeanSe};
-
-/// The planner every other solver of a table is compared with.
-pub const BILQR: &str = "bilqr";
 
 /// What a table shows and how its plants are grouped.
 #[derive(Debug, Clone, Copy)]
