@@ -3,7 +3,7 @@
 //! with its rounding spread: how far its values moved when the fixtures were written and rerun
 //! with one-ulp perturbations ([`domains::perturb`]). A recomputation must agree to within what
 //! rounding can do ([`tolerance`]); a seed whose values jumped is `sensitive` and only its
-//! [`ALWAYS_EXACT`] fields are checked. A change is listed as (cell, solver, seed, metric).
+//! [`Comparison::AlwaysExact`] fields are checked. A change is listed as (cell, solver, seed, metric).
 
 use std::collections::BTreeMap;
 use std::fmt;
@@ -15,7 +15,7 @@ use thiserror::Error;
 
 use crate::experiment::{Experiment, LoadError, load_experiment};
 use crate::fs::{WriteError, write_atomic};
-use crate::output::seeds_json;
+use crate::output::{Comparison, SeedField, seeds_json};
 use crate::paper::load_cells;
 use crate::registry::Registry;
 use crate::run::{RunError, RunOptions, run};
@@ -41,18 +41,21 @@ pub const FLOOR_ULPS: f64 = 4.0;
 /// (relative to the metric, or absolute below 1), or changes a field that is not a metric.
 pub const JUMP: f64 = 1e-6;
 
-/// The numbers compared to within their spread; every other field is compared exactly.
-pub const METRICS: [&str; 5] = [
-    "theta_trace",
-    "log_density",
-    "cost",
-    "max_abs_state",
-    "mean_iterations",
-];
+/// How a row's field is compared: as [`SeedField::comparison`] says, and a field no row of
+/// `seeds.json` has (a fixture of another build) exactly.
+fn comparison(field: &str) -> Comparison {
+    SeedField::of_key(field).map_or(Comparison::Exact, SeedField::comparison)
+}
 
-/// The fields still compared exactly on a sensitive seed: whether and how it failed, not when (a
-/// failure step moves under rounding on the chaotic seeds).
-pub const ALWAYS_EXACT: [&str; 6] = ["solver", "seed", "status", "failure", "diverged", "success"];
+/// The keys compared `as`, joined by commas, for the rule a fixture states.
+fn keys_compared(how: Comparison) -> String {
+    SeedField::ALL
+        .into_iter()
+        .filter(|f| f.comparison() == how)
+        .map(SeedField::key)
+        .collect::<Vec<_>>()
+        .join(", ")
+}
 
 /// The key, in a fixture's header and in each of its rows, of the rounding information.
 const ROUNDING: &str = "rounding";
@@ -207,7 +210,7 @@ pub fn annotate(fixture: &mut Value, runs: &[Value]) {
             for (field, value) in row.iter().filter(|(f, _)| *f != ROUNDING) {
                 let moved = other.get(field);
                 match (value.as_f64(), moved.and_then(Value::as_f64)) {
-                    (Some(a), Some(b)) if METRICS.contains(&field.as_str()) => {
+                    (Some(a), Some(b)) if comparison(field) == Comparison::WithinSpread => {
                         let change = (a - b).abs();
                         sensitive |= change > JUMP * a.abs().max(1.0);
                         let widest = spread.get(field).and_then(Value::as_f64).unwrap_or(0.0);
@@ -239,8 +242,8 @@ pub fn annotate(fixture: &mut Value, runs: &[Value]) {
             "a metric ({}) may move by {MARGIN} x its spread + {FLOOR_ULPS} ulp; other fields \
              exactly; a sensitive row (a metric moved by more than {JUMP:e} or another field \
              changed under a perturbation) is checked only on {}",
-            METRICS.join(", "),
-            ALWAYS_EXACT.join(", ")
+            keys_compared(Comparison::WithinSpread),
+            keys_compared(Comparison::AlwaysExact)
         ),
     });
     fixture
@@ -306,11 +309,12 @@ fn pretty(value: &Value, order: &[String], indent: usize, out: &mut String) {
 pub fn tolerance(row: &serde_json::Map<String, Value>, field: &str) -> Option<f64> {
     let rounding = row.get(ROUNDING);
     let sensitive = rounding.is_some_and(|r| r["sensitive"] == Value::Bool(true));
-    if sensitive && !ALWAYS_EXACT.contains(&field) {
+    let how = comparison(field);
+    if sensitive && how != Comparison::AlwaysExact {
         return None;
     }
     let value = row.get(field).and_then(Value::as_f64);
-    match (METRICS.contains(&field), value) {
+    match (how == Comparison::WithinSpread, value) {
         (true, Some(v)) => {
             let spread = rounding
                 .and_then(|r| r["spread"].get(field))
@@ -363,7 +367,7 @@ pub struct Difference {
     /// What the comparison allowed: `Some(0.0)` exact, `Some(t)` a move up to `t`; `None` for a
     /// row or header field.
     pub allowed: Option<f64>,
-    /// The seed is sensitive: only its [`ALWAYS_EXACT`] fields are compared.
+    /// The seed is sensitive: only its [`Comparison::AlwaysExact`] fields are compared.
     pub sensitive: bool,
 }
 

@@ -14,7 +14,7 @@ use crate::experiment::{Experiment, Task, file_name_of};
 use crate::fs::{WriteError, write_atomic};
 use crate::paired::PairedComparison;
 use crate::run::ExperimentResults;
-use crate::score::{DIVERGENCE_THRESHOLD, MeanSe, Metric, SeedOutcome, SeedScore};
+use crate::score::{DIVERGENCE_THRESHOLD, MeanSe, Metric, SeedOutcome, SeedScore, median, values};
 
 /// Writes `seeds.json`, `seeds.csv`, `summary.md` and `timings.json` into `dir`.
 pub fn write_outputs(
@@ -42,8 +42,101 @@ pub fn write_outputs(
     Ok(())
 }
 
-/// One seed of one solver, the same row in JSON and CSV, with a column per [`Metric`] (empty for
-/// a failed seed or a metric the task does not score). No wall times: see `timings.json`.
+/// Every field of a seed's row in `seeds.json` and `seeds.csv`, in the order they are written:
+/// the one list of their keys, and of how the golden fixtures compare each.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SeedField {
+    Solver,
+    Seed,
+    Status,
+    StepsCompleted,
+    FailureStep,
+    Failure,
+    /// One column per [`Metric`], empty for a failed seed or a metric the task does not score.
+    Metric(Metric),
+    MaxAbsState,
+    Diverged,
+    CovarianceRepairs,
+    MeanIterations,
+    /// `name:count` pairs separated by spaces, e.g. `converged:28 max-iterations:2`.
+    Terminations,
+}
+
+/// How a fixture compares a field with its recomputation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Comparison {
+    /// A number that may move within the rounding spread the fixture measured for it.
+    WithinSpread,
+    /// Exactly, unless the seed is sensitive (a one-ulp perturbation made it jump).
+    Exact,
+    /// Exactly, even on a sensitive seed: whether and how it failed, not when (a failure step
+    /// moves under rounding on the chaotic seeds).
+    AlwaysExact,
+}
+
+impl SeedField {
+    pub const ALL: [SeedField; 11 + Metric::ALL.len()] = [
+        SeedField::Solver,
+        SeedField::Seed,
+        SeedField::Status,
+        SeedField::StepsCompleted,
+        SeedField::FailureStep,
+        SeedField::Failure,
+        SeedField::Metric(Metric::ALL[0]),
+        SeedField::Metric(Metric::ALL[1]),
+        SeedField::Metric(Metric::ALL[2]),
+        SeedField::Metric(Metric::ALL[3]),
+        SeedField::MaxAbsState,
+        SeedField::Diverged,
+        SeedField::CovarianceRepairs,
+        SeedField::MeanIterations,
+        SeedField::Terminations,
+    ];
+
+    /// Its key in `seeds.json`, its column in `seeds.csv`.
+    pub fn key(self) -> &'static str {
+        match self {
+            SeedField::Solver => "solver",
+            SeedField::Seed => "seed",
+            SeedField::Status => "status",
+            SeedField::StepsCompleted => "steps_completed",
+            SeedField::FailureStep => "failure_step",
+            SeedField::Failure => "failure",
+            SeedField::Metric(metric) => metric.key(),
+            SeedField::MaxAbsState => "max_abs_state",
+            SeedField::Diverged => "diverged",
+            SeedField::CovarianceRepairs => "covariance_repairs",
+            SeedField::MeanIterations => "mean_iterations",
+            SeedField::Terminations => "terminations",
+        }
+    }
+
+    /// The field of `key`, if a row has one.
+    pub fn of_key(key: &str) -> Option<SeedField> {
+        Self::ALL.into_iter().find(|f| f.key() == key)
+    }
+
+    pub fn comparison(self) -> Comparison {
+        match self {
+            SeedField::Metric(Metric::Success)
+            | SeedField::Solver
+            | SeedField::Seed
+            | SeedField::Status
+            | SeedField::Failure
+            | SeedField::Diverged => Comparison::AlwaysExact,
+            SeedField::Metric(_) | SeedField::MaxAbsState | SeedField::MeanIterations => {
+                Comparison::WithinSpread
+            }
+            SeedField::StepsCompleted
+            | SeedField::FailureStep
+            | SeedField::CovarianceRepairs
+            | SeedField::Terminations => Comparison::Exact,
+        }
+    }
+}
+
+/// One seed of one solver, the same row in JSON and CSV, with the fields of [`SeedField::ALL`].
+/// No wall times: see `timings.json`.
 struct SeedRow<'a> {
     solver: &'a str,
     score: &'a SeedScore,
@@ -57,28 +150,36 @@ impl Serialize for SeedRow<'_> {
             SeedOutcome::Completed(m) => ("completed", None, Some(m)),
             SeedOutcome::Failed(f) => ("failed", Some(f), None),
         };
-        let mut row = serializer.serialize_struct("SeedRow", 11 + Metric::ALL.len())?;
-        row.serialize_field("solver", self.solver)?;
-        row.serialize_field("seed", &score.seed)?;
-        row.serialize_field("status", status)?;
-        row.serialize_field("steps_completed", &score.steps_completed)?;
-        row.serialize_field("failure_step", &failure.map(|f| f.step))?;
-        row.serialize_field("failure", &failure.map(|f| f.kind.to_string()))?;
-        for metric in Metric::ALL {
-            row.serialize_field(metric.key(), &metrics.and_then(|m| metric.value(m)))?;
+        let mut row = serializer.serialize_struct("SeedRow", SeedField::ALL.len())?;
+        for field in SeedField::ALL {
+            let key = field.key();
+            match field {
+                SeedField::Solver => row.serialize_field(key, self.solver),
+                SeedField::Seed => row.serialize_field(key, &score.seed),
+                SeedField::Status => row.serialize_field(key, status),
+                SeedField::StepsCompleted => row.serialize_field(key, &score.steps_completed),
+                SeedField::FailureStep => row.serialize_field(key, &failure.map(|f| f.step)),
+                SeedField::Failure => {
+                    row.serialize_field(key, &failure.map(|f| f.kind.to_string()))
+                }
+                SeedField::Metric(metric) => {
+                    row.serialize_field(key, &metrics.and_then(|m| metric.value(m)))
+                }
+                SeedField::MaxAbsState => row.serialize_field(key, &score.max_abs_state),
+                SeedField::Diverged => row.serialize_field(key, &score.diverged),
+                SeedField::CovarianceRepairs => row.serialize_field(key, &score.covariance_repairs),
+                SeedField::MeanIterations => row.serialize_field(key, &score.mean_iterations),
+                SeedField::Terminations => {
+                    let terminations = score
+                        .terminations
+                        .iter()
+                        .map(|(t, n)| format!("{}:{n}", file_name_of(t)))
+                        .collect::<Vec<_>>()
+                        .join(" ");
+                    row.serialize_field(key, &terminations)
+                }
+            }?;
         }
-        row.serialize_field("max_abs_state", &score.max_abs_state)?;
-        row.serialize_field("diverged", &score.diverged)?;
-        row.serialize_field("covariance_repairs", &score.covariance_repairs)?;
-        row.serialize_field("mean_iterations", &score.mean_iterations)?;
-        // `name:count` pairs separated by spaces, e.g. `converged:28 max-iterations:2`.
-        let terminations = score
-            .terminations
-            .iter()
-            .map(|(t, n)| format!("{}:{n}", file_name_of(t)))
-            .collect::<Vec<_>>()
-            .join(" ");
-        row.serialize_field("terminations", &terminations)?;
         row.end()
     }
 }
@@ -242,7 +343,15 @@ pub fn summary_markdown(experiment: &Experiment, results: &ExperimentResults) ->
         match &solver.outcome {
             Ok(scored) => {
                 let s = &scored.summary;
-                cells.extend(metrics.iter().map(|m| mean_se(s.metric(*m))));
+                cells.extend(metrics.iter().map(|m| {
+                    let median = median(&values(&scored.seeds, *m));
+                    match median {
+                        Some(median) => {
+                            format!("{} ({})", mean_se(s.metric(*m)), significant(median))
+                        }
+                        None => mean_se(s.metric(*m)),
+                    }
+                }));
                 cells.extend([
                     s.failed.len().to_string(),
                     s.diverged.to_string(),
@@ -255,8 +364,9 @@ pub fn summary_markdown(experiment: &Experiment, results: &ExperimentResults) ->
     }
     let _ = writeln!(
         out,
-        "\nMean ± standard error over the seeds that did not fail, at the final step. Diverged: \
-         seeds whose true state passed |x| > {DIVERGENCE_THRESHOLD:e}, counted but not failed."
+        "\nMean ± standard error (median) over the seeds that did not fail, at the final step. \
+         Diverged: seeds whose true state passed |x| > {DIVERGENCE_THRESHOLD:e}, counted but not \
+         failed."
     );
     out += &paired_markdown(experiment, results);
     let failed: Vec<String> = results

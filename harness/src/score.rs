@@ -310,6 +310,33 @@ impl SolverSummary {
     }
 }
 
+/// The completed seeds' values of `metric`.
+pub fn values(seeds: &[SeedScore], metric: Metric) -> Vec<f64> {
+    seeds
+        .iter()
+        .filter_map(|s| match &s.outcome {
+            SeedOutcome::Completed(m) => metric.value(m),
+            SeedOutcome::Failed(_) => None,
+        })
+        .collect()
+}
+
+/// The `q`-quantile of `values` (`0 ≤ q ≤ 1`), interpolated linearly between order statistics;
+/// `None` if there is no value that is a number.
+pub fn quantile(values: &[f64], q: f64) -> Option<f64> {
+    let mut sorted: Vec<f64> = values.iter().copied().filter(|v| !v.is_nan()).collect();
+    sorted.sort_by(f64::total_cmp);
+    let last = sorted.len().checked_sub(1)?;
+    let at = q.clamp(0.0, 1.0) * last as f64;
+    let (below, above) = (at.floor() as usize, at.ceil() as usize);
+    Some(sorted[below] + (at - below as f64) * (sorted[above] - sorted[below]))
+}
+
+/// The median of `values` (the mean of the middle two for an even count).
+pub fn median(values: &[f64]) -> Option<f64> {
+    quantile(values, 0.5)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -322,5 +349,14 @@ mod tests {
         assert!((m.se.unwrap() - sd / 2.0).abs() < 1e-15);
         assert_eq!(MeanSe::of([7.0].into_iter()).unwrap().se, None);
         assert_eq!(MeanSe::of(std::iter::empty()), None);
+    }
+
+    #[test]
+    fn median_of_odd_and_even_counts() {
+        assert_eq!(median(&[3.0, 1.0, 2.0]), Some(2.0));
+        assert_eq!(median(&[4.0, 1.0, 3.0, 2.0]), Some(2.5));
+        assert_eq!(median(&[]), None);
+        assert_eq!(quantile(&[1.0, 2.0, 3.0, 4.0, 5.0], 0.25), Some(2.0));
+        assert_eq!(quantile(&[1.0, 2.0], 0.25), Some(1.25));
     }
 }

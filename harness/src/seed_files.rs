@@ -57,7 +57,8 @@ impl Fingerprint {
         Self(fnv1a64(description.as_bytes()))
     }
 
-    fn hex(self) -> String {
+    /// Its 16 hex digits, as per-seed files name it.
+    pub fn hex(self) -> String {
         format!("{:016x}", self.0)
     }
 }
@@ -148,28 +149,37 @@ impl SeedFiles {
         let text = match fs::read_to_string(self.path(solver, seed)) {
             Ok(text) => text,
             Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(None),
-            Err(_) => return Err(Rejected::Corrupt),
+            Err(e) => return Err(Rejected::Damaged(format!("cannot be read ({e})"))),
         };
-        let file: SeedFile<SeedScore> =
-            serde_json::from_str(&text).map_err(|_| Rejected::Corrupt)?;
+        let file: SeedFile<SeedScore> = serde_json::from_str(&text).map_err(|e| {
+            Rejected::Damaged(match text.trim().is_empty() {
+                true => "is empty".to_owned(),
+                false if e.is_eof() => "is truncated".to_owned(),
+                false => format!("is not a per-seed file ({e})"),
+            })
+        })?;
         if file.schema != SCHEMA || file.fingerprint != self.fingerprint.hex() {
             return Err(Rejected::Stale);
         }
-        let matches = file.solver == solver
-            && file.seed == seed
-            && file.score.seed == seed
-            && checksum(&file.score).is_ok_and(|sum| sum == file.checksum);
-        if matches {
-            Ok(Some(file.score))
-        } else {
-            Err(Rejected::Corrupt)
+        if file.solver != solver || file.seed != seed || file.score.seed != seed {
+            return Err(Rejected::Damaged(format!(
+                "holds {} seed {} where {solver} seed {seed} belongs",
+                file.solver, file.score.seed
+            )));
+        }
+        match checksum(&file.score).is_ok_and(|sum| sum == file.checksum) {
+            true => Ok(Some(file.score)),
+            false => Err(Rejected::Damaged("does not match its checksum".to_owned())),
         }
     }
 }
 
+/// Why a per-seed file is not taken.
 enum Rejected {
+    /// Another configuration, program or schema wrote it: expected after any change, counted.
     Stale,
-    Corrupt,
+    /// It is damaged (truncated, not JSON, empty, altered): counted and said in a warning.
+    Damaged(String),
 }
 
 impl SeedStore for SeedFiles {
@@ -181,7 +191,13 @@ impl SeedStore for SeedFiles {
                 return Some(score);
             }
             Err(Rejected::Stale) => &self.stale,
-            Err(Rejected::Corrupt) => &self.corrupt,
+            Err(Rejected::Damaged(why)) => {
+                eprintln!(
+                    "warning: {} {why}; its seed runs again",
+                    self.path(solver, seed).display()
+                );
+                &self.corrupt
+            }
         };
         counter.fetch_add(1, Ordering::Relaxed);
         None

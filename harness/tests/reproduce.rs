@@ -152,7 +152,28 @@ fn resumed_runs_end_with_the_bytes_of_a_clean_run() {
     ] {
         assert!(stderr.contains(line), "{line:?} not in {stderr}");
     }
+    // Each damaged file is said once, by name, with what is wrong with it.
+    let empty = seed_file("table1-aircraft-full", "bilqr", 2);
+    for (file, why) in [
+        (&truncated, "is truncated"),
+        (
+            &seed_file("table2-aircraft-full", "mpc+ekf", 1),
+            "does not match its checksum",
+        ),
+    ] {
+        let warning = format!("warning: {} {why}; its seed runs again", file.display());
+        let said = stderr.lines().filter(|l| *l == warning).count();
+        assert_eq!(said, 1, "{warning:?} in {stderr}");
+    }
     assert!(!temporary.exists());
+    assert_same_results(&clean, &resumed);
+    fs::write(&empty, "").unwrap();
+    let stderr = reproduce(&experiments, &resumed, "2");
+    let warning = format!("warning: {} is empty; its seed runs again", empty.display());
+    assert!(
+        stderr.lines().any(|l| l == warning),
+        "{warning:?} not in {stderr}"
+    );
     assert_same_results(&clean, &resumed);
 
     // A changed experiment makes its cell's files stale: they are recomputed, not trusted.
