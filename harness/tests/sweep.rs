@@ -125,7 +125,13 @@ fn the_tidy_table_has_a_row_per_point_solver_and_seed_and_shards_merge_to_one_ru
     let dir = scratch_dir("sweep-runs");
     let sweep = sweep_file(&dir, "grid", GRID);
     let whole = dir.join("whole");
-    succeeded(&miac_sweep(&sweep, &whole, &["--threads", "2"]));
+    let stderr = succeeded(&miac_sweep(&sweep, &whole, &["--threads", "2"]));
+    // Its size first, before any point is built.
+    assert_eq!(
+        stderr.lines().next(),
+        Some("sweep grid: 4 points × 2 solvers × 3 seeds = 24 rollouts"),
+        "{stderr}"
+    );
 
     let csv = fs::read_to_string(whole.join("sweep.csv")).unwrap();
     let mut lines = csv.lines();
@@ -171,6 +177,12 @@ fn the_tidy_table_has_a_row_per_point_solver_and_seed_and_shards_merge_to_one_ru
     );
     let summary = fs::read_to_string(whole.join("summary.md")).unwrap();
     assert!(summary.contains("| bilqr vs mpc+ekf |"), "{summary}");
+    // The measure's values are names: no figure is drawn against it, and the summary says so.
+    assert!(
+        summary.ends_with("\n## Not plotted\n\n- cost.measure: its values are not all numbers\n"),
+        "{summary}"
+    );
+    assert!(!whole.join("cost-vs-measure.svg").exists());
     assert_eq!(
         summary.matches("\n| 10 | logdet |").count(),
         4,

@@ -37,7 +37,8 @@ pub struct Dimension {
 }
 
 impl Dimension {
-    fn len(&self) -> usize {
+    /// How many values each of its axes takes.
+    pub fn len(&self) -> usize {
         self.axes.first().map_or(0, |a| a.values.len())
     }
 }

@@ -5,6 +5,7 @@
 //! more than three decades are drawn on a log scale; an axis whose values span more than two (or
 //! include 0 among such values) is drawn evenly spaced, labelled with its values.
 
+use plotters::coord::types::RangedCoordf64;
 use plotters::element::DashedPathElement;
 use plotters::prelude::*;
 
@@ -13,7 +14,9 @@ use crate::figures::{PlotError, solver_colour};
 use crate::score::{MeanSe, Metric};
 
 use super::axes::{Axis, label, number};
-use super::tables::{SweepView, quantile, values};
+use crate::score::{quantile, values};
+
+use super::tables::SweepView;
 
 /// The axis whose trade-off a MIAC sweep plots.
 pub const LAMBDA_THETA: &str = "cost.lambda_theta";
@@ -125,43 +128,10 @@ impl Figure<'_> {
     }
 
     fn draw(&self, svg: &mut String) -> Result<(), Box<dyn std::error::Error + '_>> {
-        // Positions on the chart, with their error bars, of every finite mark.
-        let placed: Vec<Vec<(f64, f64, f64, f64, f64, f64)>> = self
-            .lines
-            .iter()
-            .map(|line| {
-                line.marks
-                    .iter()
-                    .map(|m| {
-                        let (x, y) = (self.x_scale.at(m.x), self.y_scale.at(m.y));
-                        // A bar that reaches 0 or below on a log scale stops at a thousandth.
-                        let low = |low: f64, at: f64| low.max(at * 1e-3);
-                        let y_lo = self.y_scale.at(low(m.y_bar.0, m.y));
-                        let y_hi = self.y_scale.at(m.y_bar.1);
-                        let x_lo = self.x_scale.at(low(m.x_bar.0, m.x));
-                        let x_hi = self.x_scale.at(m.x_bar.1);
-                        (x, y, y_lo, y_hi, x_lo, x_hi)
-                    })
-                    .collect()
-            })
-            .collect();
-        let finite = |v: &f64| v.is_finite();
-        let range = |values: Vec<f64>| {
-            let (lo, hi) = values
-                .into_iter()
-                .filter(finite)
-                .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| {
-                    (l.min(v), h.max(v))
-                });
-            match (lo, hi) {
-                (l, h) if l < h => (l - 0.06 * (h - l), h + 0.06 * (h - l)),
-                (l, _) if l.is_finite() => (l - 0.5, l + 0.5),
-                _ => (0.0, 1.0),
-            }
-        };
+        let placed: Vec<Vec<Placed>> = self.lines.iter().map(|l| self.placed(l)).collect();
         let all = || placed.iter().flatten();
-        let (x0, x1) = range(all().flat_map(|p| [p.0, p.4, p.5]).collect());
-        let (y0, y1) = range(all().flat_map(|p| [p.1, p.2, p.3]).collect());
+        let x = padded_range(all().flat_map(|p| [p.x, p.x_lo, p.x_hi]));
+        let y = padded_range(all().flat_map(|p| [p.y, p.y_lo, p.y_hi]));
         let root = SVGBackend::with_string(svg, (900, 560)).into_drawing_area();
         root.fill(&WHITE)?;
         let mut chart = ChartBuilder::on(&root)
@@ -169,7 +139,7 @@ impl Figure<'_> {
             .margin(14)
             .x_label_area_size(44)
             .y_label_area_size(80)
-            .build_cartesian_2d(x0..x1, y0..y1)?;
+            .build_cartesian_2d(x.0..x.1, y.0..y.1)?;
         let x_ticks = match &self.x_scale {
             Scale::Evenly(ticks) => ticks.len() * 4,
             _ => 10,
@@ -183,62 +153,9 @@ impl Figure<'_> {
             .y_desc(self.y_label)
             .draw()?;
         for (line, marks) in self.lines.iter().zip(&placed) {
-            let colour = line.colour;
-            let style = colour.stroke_width(2);
-            let points: Vec<(f64, f64)> = marks
-                .iter()
-                .filter(|m| m.0.is_finite() && m.1.is_finite())
-                .map(|m| (m.0, m.1))
-                .collect();
-            if line.dashed {
-                chart
-                    .draw_series(DashedLineSeries::new(points.clone(), 8, 5, style))?
-                    .label(&line.label)
-                    .legend(move |(x, y)| {
-                        DashedPathElement::new(vec![(x, y), (x + 24, y)], 6, 4, style)
-                    });
-            } else {
-                chart
-                    .draw_series(LineSeries::new(points.clone(), style))?
-                    .label(&line.label)
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], style));
-            }
-            chart.draw_series(points.iter().map(|p| Circle::new(*p, 3, colour.filled())))?;
-            chart.draw_series(
-                marks
-                    .iter()
-                    .filter(|m| m.0.is_finite() && m.2.is_finite() && m.3.is_finite())
-                    .map(|m| ErrorBar::new_vertical(m.0, m.2, m.1, m.3, colour.stroke_width(1), 6)),
-            )?;
-            chart.draw_series(
-                marks
-                    .iter()
-                    .filter(|m| m.1.is_finite() && m.4.is_finite() && m.5.is_finite() && m.4 < m.5)
-                    .map(|m| {
-                        ErrorBar::new_horizontal(m.1, m.4, m.0, m.5, colour.stroke_width(1), 6)
-                    }),
-            )?;
-            // A note where the line's last one was (λθ that change nothing) is left out.
-            let near = |p: (f64, f64), q: (f64, f64)| {
-                ((p.0 - q.0) / (x1 - x0)).abs() < 0.02 && ((p.1 - q.1) / (y1 - y0)).abs() < 0.02
-            };
-            let mut last_note: Option<(f64, f64)> = None;
-            for (mark, place) in line.marks.iter().zip(marks) {
-                if let Some(note) = &mark.note {
-                    let at = (place.0, place.1);
-                    if at.0.is_finite()
-                        && at.1.is_finite()
-                        && !last_note.is_some_and(|l| near(l, at))
-                    {
-                        last_note = Some(at);
-                        chart.draw_series(std::iter::once(Text::new(
-                            note.clone(),
-                            (place.0, place.1),
-                            ("sans-serif", 12).into_font().color(&colour),
-                        )))?;
-                    }
-                }
-            }
+            draw_line(&mut chart, line, marks)?;
+            draw_error_bars(&mut chart, line.colour, marks)?;
+            draw_notes(&mut chart, line, marks, (x.1 - x.0, y.1 - y.0))?;
         }
         chart
             .configure_series_labels()
@@ -249,103 +166,242 @@ impl Figure<'_> {
         root.present()?;
         Ok(())
     }
+
+    /// The chart positions of `line`'s marks, with their error bars.
+    fn placed(&self, line: &Line) -> Vec<Placed> {
+        line.marks
+            .iter()
+            .map(|m| {
+                // A bar that reaches 0 or below on a log scale stops at a thousandth.
+                let low = |low: f64, at: f64| low.max(at * 1e-3);
+                Placed {
+                    x: self.x_scale.at(m.x),
+                    y: self.y_scale.at(m.y),
+                    y_lo: self.y_scale.at(low(m.y_bar.0, m.y)),
+                    y_hi: self.y_scale.at(m.y_bar.1),
+                    x_lo: self.x_scale.at(low(m.x_bar.0, m.x)),
+                    x_hi: self.x_scale.at(m.x_bar.1),
+                }
+            })
+            .collect()
+    }
 }
 
-/// Every figure of the sweep, as `(file name, SVG)`.
+/// A mark's position on the chart and the ends of its bars; any may be non-finite (a value a
+/// log scale cannot show, a metric with no seeds).
+struct Placed {
+    x: f64,
+    y: f64,
+    y_lo: f64,
+    y_hi: f64,
+    x_lo: f64,
+    x_hi: f64,
+}
+
+type Chart<'a, 'b> = ChartContext<'a, SVGBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+type Drawn = Result<(), DrawingAreaErrorKind<std::io::Error>>;
+
+/// The finite values' range with 6% to spare at each end; a single value gets ±0.5.
+fn padded_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (lo, hi) = values
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| {
+            (l.min(v), h.max(v))
+        });
+    match (lo, hi) {
+        (l, h) if l < h => (l - 0.06 * (h - l), h + 0.06 * (h - l)),
+        (l, _) if l.is_finite() => (l - 0.5, l + 0.5),
+        _ => (0.0, 1.0),
+    }
+}
+
+/// The line through the finite marks, solid or dashed, with its legend entry and a dot per mark.
+fn draw_line(chart: &mut Chart<'_, '_>, line: &Line, marks: &[Placed]) -> Drawn {
+    let colour = line.colour;
+    let style = colour.stroke_width(2);
+    let points: Vec<(f64, f64)> = marks
+        .iter()
+        .filter(|m| m.x.is_finite() && m.y.is_finite())
+        .map(|m| (m.x, m.y))
+        .collect();
+    if line.dashed {
+        chart
+            .draw_series(DashedLineSeries::new(points.clone(), 8, 5, style))?
+            .label(&line.label)
+            .legend(move |(x, y)| DashedPathElement::new(vec![(x, y), (x + 24, y)], 6, 4, style));
+    } else {
+        chart
+            .draw_series(LineSeries::new(points.clone(), style))?
+            .label(&line.label)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], style));
+    }
+    chart.draw_series(points.iter().map(|p| Circle::new(*p, 3, colour.filled())))?;
+    Ok(())
+}
+
+/// The ±1 s.e. bars: vertical on every mark, horizontal where x has a spread (the trade-off).
+fn draw_error_bars(chart: &mut Chart<'_, '_>, colour: RGBColor, marks: &[Placed]) -> Drawn {
+    chart.draw_series(
+        marks
+            .iter()
+            .filter(|m| m.x.is_finite() && m.y_lo.is_finite() && m.y_hi.is_finite())
+            .map(|m| ErrorBar::new_vertical(m.x, m.y_lo, m.y, m.y_hi, colour.stroke_width(1), 6)),
+    )?;
+    chart.draw_series(
+        marks
+            .iter()
+            .filter(|m| {
+                m.y.is_finite() && m.x_lo.is_finite() && m.x_hi.is_finite() && m.x_lo < m.x_hi
+            })
+            .map(|m| ErrorBar::new_horizontal(m.y, m.x_lo, m.x, m.x_hi, colour.stroke_width(1), 6)),
+    )?;
+    Ok(())
+}
+
+/// Each mark's note beside it, leaving out a note where the line's last one was (λθ that change
+/// nothing); `extent` is the chart's width and height, which "where" is relative to.
+fn draw_notes(
+    chart: &mut Chart<'_, '_>,
+    line: &Line,
+    marks: &[Placed],
+    extent: (f64, f64),
+) -> Drawn {
+    let near = |p: (f64, f64), q: (f64, f64)| {
+        ((p.0 - q.0) / extent.0).abs() < 0.02 && ((p.1 - q.1) / extent.1).abs() < 0.02
+    };
+    let mut last_note: Option<(f64, f64)> = None;
+    for (mark, place) in line.marks.iter().zip(marks) {
+        let Some(note) = &mark.note else { continue };
+        let at = (place.x, place.y);
+        if at.0.is_finite() && at.1.is_finite() && !last_note.is_some_and(|l| near(l, at)) {
+            last_note = Some(at);
+            chart.draw_series(std::iter::once(Text::new(
+                note.clone(),
+                at,
+                ("sans-serif", 12).into_font().color(&line.colour),
+            )))?;
+        }
+    }
+    Ok(())
+}
+
+/// Every figure of the sweep, as `(file name, SVG)`: each metric against each axis that
+/// [`not_plotted`] lets through, and the trade-off of a MIAC sweep over `λθ`.
 pub fn all(view: &SweepView<'_>) -> Result<Vec<(String, String)>, PlotError> {
     let mut files = Vec::new();
     for (a, axis) in view.axes.iter().enumerate() {
-        let distinct = distinct_numbers(axis);
-        if !axis.is_numeric() || distinct.len() < 2 {
-            continue;
-        }
-        for metric in Metric::of_task(view.task) {
-            let lines = lines(
-                view,
-                a,
-                |scored| scored.summary.metric(*metric),
-                |value, mean_se: MeanSe| Mark {
-                    x: value,
-                    y: mean_se.mean,
-                    x_bar: (value, value),
-                    y_bar: {
-                        let se = mean_se.se.unwrap_or(0.0);
-                        (mean_se.mean - se, mean_se.mean + se)
-                    },
-                    note: None,
-                },
-            );
-            let y: Vec<f64> = lines
-                .iter()
-                .flat_map(|l| l.marks.iter().map(|m| m.y))
-                .collect();
-            let ticks = distinct
-                .iter()
-                .map(|v| (*v, label(&toml::Value::Float(*v))))
-                .collect();
-            let figure = Figure {
-                name: format!("{}-vs-{}.svg", metric.key(), axis.short_name()),
-                title: format!("{}: {} against {}", view.name, metric.markdown(), axis.path),
-                x_label: &axis.path,
-                y_label: metric.markdown(),
-                lines,
-                x_scale: Scale::of(&distinct, Some(ticks)),
-                y_scale: Scale::of(&y, None),
-            };
-            files.push((figure.name.clone(), figure.svg()?));
+        if not_plotted(axis).is_none() {
+            for metric in Metric::of_task(view.task) {
+                files.push(metric_against(view, a, *metric)?);
+            }
         }
     }
     if view.task == Task::Miac {
         if let Some(a) = view.axes.iter().position(|axis| axis.path == LAMBDA_THETA) {
-            // Medians and quartiles: a few diverged seeds rule the means of cost.
-            let lines = lines(
-                view,
-                a,
-                |scored| {
-                    Some((
-                        values(scored, Metric::ThetaTrace),
-                        values(scored, Metric::Cost),
-                    ))
-                },
-                |value, (trace, cost): (Vec<f64>, Vec<f64>)| {
-                    let quartiles = |v: &[f64]| {
-                        let at = |q| quantile(v, q).unwrap_or(f64::NAN);
-                        (at(0.5), (at(0.25), at(0.75)))
-                    };
-                    let ((x, x_bar), (y, y_bar)) = (quartiles(&trace), quartiles(&cost));
-                    Mark {
-                        x,
-                        y,
-                        x_bar,
-                        y_bar,
-                        note: Some(format!(" λθ={}", label(&toml::Value::Float(value)))),
-                    }
-                },
-            );
-            let x: Vec<f64> = lines
-                .iter()
-                .flat_map(|l| l.marks.iter().map(|m| m.x))
-                .collect();
-            let y: Vec<f64> = lines
-                .iter()
-                .flat_map(|l| l.marks.iter().map(|m| m.y))
-                .collect();
-            let figure = Figure {
-                name: "tradeoff.svg".to_owned(),
-                title: format!(
-                    "{}: cost against tr(Σθθ) as λθ grows (medians, bars: quartiles)",
-                    view.name
-                ),
-                x_label: "tr(Σθθ) at the end",
-                y_label: "cost",
-                lines,
-                x_scale: Scale::of(&x, None),
-                y_scale: Scale::of(&y, None),
-            };
-            files.push((figure.name.clone(), figure.svg()?));
+            files.push(tradeoff(view, a)?);
         }
     }
     Ok(files)
+}
+
+/// Why no figure is drawn against `axis`, or `None` if one is.
+pub fn not_plotted(axis: &Axis) -> Option<&'static str> {
+    if !axis.is_numeric() {
+        Some("its values are not all numbers")
+    } else if distinct_numbers(axis).len() < 2 {
+        Some("it takes fewer than two distinct values")
+    } else {
+        None
+    }
+}
+
+/// `metric` against axis `a`: each solver's mean ± s.e.
+fn metric_against(
+    view: &SweepView<'_>,
+    a: usize,
+    metric: Metric,
+) -> Result<(String, String), PlotError> {
+    let axis = &view.axes[a];
+    let distinct = distinct_numbers(axis);
+    let lines = lines(
+        view,
+        a,
+        |scored| scored.summary.metric(metric),
+        |value, mean_se: MeanSe| Mark {
+            x: value,
+            y: mean_se.mean,
+            x_bar: (value, value),
+            y_bar: {
+                let se = mean_se.se.unwrap_or(0.0);
+                (mean_se.mean - se, mean_se.mean + se)
+            },
+            note: None,
+        },
+    );
+    let y: Vec<f64> = lines
+        .iter()
+        .flat_map(|l| l.marks.iter().map(|m| m.y))
+        .collect();
+    let ticks = distinct
+        .iter()
+        .map(|v| (*v, label(&toml::Value::Float(*v))))
+        .collect();
+    let figure = Figure {
+        name: format!("{}-vs-{}.svg", metric.key(), axis.short_name()),
+        title: format!("{}: {} against {}", view.name, metric.markdown(), axis.path),
+        x_label: &axis.path,
+        y_label: metric.markdown(),
+        lines,
+        x_scale: Scale::of(&distinct, Some(ticks)),
+        y_scale: Scale::of(&y, None),
+    };
+    Ok((figure.name.clone(), figure.svg()?))
+}
+
+/// Cost against `tr(Σθθ)` as `λθ` (axis `a`) grows: medians and quartiles, since a few diverged
+/// seeds rule the means of cost.
+fn tradeoff(view: &SweepView<'_>, a: usize) -> Result<(String, String), PlotError> {
+    let lines = lines(
+        view,
+        a,
+        |scored| {
+            Some((
+                values(&scored.seeds, Metric::ThetaTrace),
+                values(&scored.seeds, Metric::Cost),
+            ))
+        },
+        |value, (trace, cost): (Vec<f64>, Vec<f64>)| {
+            let quartiles = |v: &[f64]| {
+                let at = |q| quantile(v, q).unwrap_or(f64::NAN);
+                (at(0.5), (at(0.25), at(0.75)))
+            };
+            let ((x, x_bar), (y, y_bar)) = (quartiles(&trace), quartiles(&cost));
+            Mark {
+                x,
+                y,
+                x_bar,
+                y_bar,
+                note: Some(format!(" λθ={}", label(&toml::Value::Float(value)))),
+            }
+        },
+    );
+    let along = |of: fn(&Mark) -> f64| -> Vec<f64> {
+        lines.iter().flat_map(|l| l.marks.iter().map(of)).collect()
+    };
+    let (x, y) = (along(|m| m.x), along(|m| m.y));
+    let figure = Figure {
+        name: "tradeoff.svg".to_owned(),
+        title: format!(
+            "{}: cost against tr(Σθθ) as λθ grows (medians, bars: quartiles)",
+            view.name
+        ),
+        x_label: "tr(Σθθ) at the end",
+        y_label: "cost",
+        lines,
+        x_scale: Scale::of(&x, None),
+        y_scale: Scale::of(&y, None),
+    };
+    Ok((figure.name.clone(), figure.svg()?))
 }
 
 fn distinct_numbers(axis: &Axis) -> Vec<f64> {

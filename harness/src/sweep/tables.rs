@@ -10,7 +10,7 @@ use crate::experiment::Task;
 use crate::output::seeds_csv;
 use crate::paired::PairedComparison;
 use crate::run::ScoredSolver;
-use crate::score::{Metric, SeedOutcome};
+use crate::score::{Metric, median, values};
 
 use super::axes::{Axis, label};
 
@@ -82,34 +82,6 @@ pub fn sweep_csv(view: &SweepView<'_>) -> io::Result<String> {
     Ok(text)
 }
 
-/// The completed seeds' values of `metric`.
-pub fn values(scored: &ScoredSolver, metric: Metric) -> Vec<f64> {
-    scored
-        .seeds
-        .iter()
-        .filter_map(|s| match &s.outcome {
-            SeedOutcome::Completed(m) => metric.value(m),
-            SeedOutcome::Failed(_) => None,
-        })
-        .collect()
-}
-
-/// The `q`-quantile of `values` (`0 ≤ q ≤ 1`), interpolated linearly between order statistics;
-/// `None` if there is no value that is a number.
-pub fn quantile(values: &[f64], q: f64) -> Option<f64> {
-    let mut sorted: Vec<f64> = values.iter().copied().filter(|v| !v.is_nan()).collect();
-    sorted.sort_by(f64::total_cmp);
-    let last = sorted.len().checked_sub(1)?;
-    let at = q.clamp(0.0, 1.0) * last as f64;
-    let (below, above) = (at.floor() as usize, at.ceil() as usize);
-    Some(sorted[below] + (at - below as f64) * (sorted[above] - sorted[below]))
-}
-
-/// The median of `values` (the mean of the middle two for an even count).
-pub fn median(values: &[f64]) -> Option<f64> {
-    quantile(values, 0.5)
-}
-
 fn number(value: f64) -> String {
     if value != 0.0 && (value.abs() >= 1e5 || value.abs() < 1e-3) {
         format!("{value:.3e}")
@@ -127,7 +99,7 @@ fn solver_cell(scored: &ScoredSolver, metric: Metric) -> String {
     if let Some(se) = mean_se.se {
         text += &format!(" ± {}", number(se));
     }
-    if let Some(median) = median(&values(scored, metric)) {
+    if let Some(median) = median(&values(&scored.seeds, metric)) {
         text += &format!(" (median {})", number(median));
     }
     if !scored.summary.failed.is_empty() {
@@ -199,18 +171,4 @@ pub fn summary_markdown(view: &SweepView<'_>) -> String {
         }
     }
     text
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn median_of_odd_and_even_counts() {
-        assert_eq!(median(&[3.0, 1.0, 2.0]), Some(2.0));
-        assert_eq!(median(&[4.0, 1.0, 3.0, 2.0]), Some(2.5));
-        assert_eq!(median(&[]), None);
-        assert_eq!(quantile(&[1.0, 2.0, 3.0, 4.0, 5.0], 0.25), Some(2.0));
-        assert_eq!(quantile(&[1.0, 2.0], 0.25), Some(1.25));
-    }
 }
