@@ -9,13 +9,15 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use indicatif::{ProgressBar, ProgressStyle};
+use nalgebra::DVector;
 use rayon::prelude::*;
+use solvers::{Belief, Plan};
 use thiserror::Error;
 
 use crate::experiment::Experiment;
 use crate::fs::WriteError;
 use crate::registry::{NotApplicable, Registry, SolverEntry};
-use crate::rollout::{NoObserver, RolloutObserver, rollout};
+use crate::rollout::{NoObserver, Rollout, RolloutObserver, StepRecord, rollout};
 use crate::score::{SeedScore, SolverSummary, score_rollout};
 use crate::streams::Seed;
 
@@ -45,6 +47,97 @@ pub trait SeedStore: Sync {
     fn save(&self, solver: &str, seed: Seed, score: &SeedScore) -> Result<(), WriteError>;
 }
 
+/// Two observers of every run, e.g. recordings and trajectories: a seed runs afresh if either
+/// wants it, and each sees the seeds it is interested in.
+pub struct BothObservers<'a>(pub &'a dyn ObserveRuns, pub &'a dyn ObserveRuns);
+
+impl ObserveRuns for BothObservers<'_> {
+    fn observing(&self, experiment: &Experiment, run: &mut dyn FnMut(Option<&dyn RunObserver>)) {
+        self.0.observing(experiment, &mut |first| {
+            self.1
+                .observing(experiment, &mut |second| match (first, second) {
+                    (Some(first), Some(second)) => run(Some(&PairObserver { first, second })),
+                    (first, second) => run(first.or(second)),
+                })
+        })
+    }
+}
+
+struct PairObserver<'a> {
+    first: &'a dyn RunObserver,
+    second: &'a dyn RunObserver,
+}
+
+impl RunObserver for PairObserver<'_> {
+    fn interest(&self, seed: Seed) -> Interest {
+        self.first.interest(seed).max(self.second.interest(seed))
+    }
+
+    fn open(&self, seed: Seed, warn: &Warn<'_>) -> Option<Box<dyn SeedObserver + '_>> {
+        fn open<'o>(
+            observer: &'o dyn RunObserver,
+            seed: Seed,
+            warn: &Warn<'_>,
+        ) -> Option<Box<dyn SeedObserver + 'o>> {
+            match observer.interest(seed) {
+                Interest::None => None,
+                Interest::Observed | Interest::Wanted => observer.open(seed, warn),
+            }
+        }
+        match (open(self.first, seed, warn), open(self.second, seed, warn)) {
+            (None, None) => None,
+            (first, second) => Some(Box::new(PairSeed { first, second })),
+        }
+    }
+}
+
+struct PairSeed<'a> {
+    first: Option<Box<dyn SeedObserver + 'a>>,
+    second: Option<Box<dyn SeedObserver + 'a>>,
+}
+
+impl SeedObserver for PairSeed<'_> {
+    fn solver(&self, name: &str) -> Box<dyn RolloutObserver + '_> {
+        Box::new(PairRollout {
+            first: self.first.as_ref().map(|o| o.solver(name)),
+            second: self.second.as_ref().map(|o| o.solver(name)),
+        })
+    }
+
+    fn close(self: Box<Self>, warn: &Warn<'_>) {
+        for observer in [self.first, self.second].into_iter().flatten() {
+            observer.close(warn);
+        }
+    }
+}
+
+struct PairRollout<'a> {
+    first: Option<Box<dyn RolloutObserver + 'a>>,
+    second: Option<Box<dyn RolloutObserver + 'a>>,
+}
+
+impl PairRollout<'_> {
+    fn each(&mut self, mut tell: impl FnMut(&mut dyn RolloutObserver)) {
+        for observer in [&mut self.first, &mut self.second].into_iter().flatten() {
+            tell(observer.as_mut());
+        }
+    }
+}
+
+impl RolloutObserver for PairRollout<'_> {
+    fn on_start(&mut self, state: &DVector<f64>, theta: &DVector<f64>, belief: &Belief) {
+        self.each(|o| o.on_start(state, theta, belief));
+    }
+
+    fn on_step(&mut self, record: &StepRecord, belief: &Belief, plan: &Plan) {
+        self.each(|o| o.on_step(record, belief, plan));
+    }
+
+    fn on_end(&mut self, outcome: &Result<Rollout, NotApplicable>) {
+        self.each(|o| o.on_end(outcome));
+    }
+}
+
 /// The store of runs that keep nothing.
 pub struct NoStore;
 
@@ -58,8 +151,8 @@ impl SeedStore for NoStore {
     }
 }
 
-/// What a [`RunObserver`] wants of a seed.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// What a [`RunObserver`] wants of a seed, from least to most.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
 pub enum Interest {
     /// The seed is not observed.
     None,
@@ -177,82 +270,131 @@ pub fn run_resuming(
         Some(only) => only.range(..experiment.seeds).copied().collect(),
         None => (0..experiment.seeds).collect(),
     };
-    let progress = if options.progress {
-        ProgressBar::new(seeds.len() as u64 * entries.len() as u64).with_style(
-            ProgressStyle::with_template("{bar:40} {pos}/{len} rollouts, {eta} left")
-                .expect("the template is valid"),
-        )
-    } else {
-        ProgressBar::hidden()
+    let progress = progress_bar(options.progress, seeds.len() * entries.len());
+    let run = SeedRun {
+        experiment,
+        entries: &entries,
+        store,
+        observer,
+        progress: &progress,
     };
-    let warn = |warning: &str| progress.suspend(|| eprintln!("warning: {warning}"));
     let started = Instant::now();
-    let run_all = || -> Result<Vec<Vec<_>>, WriteError> {
+    let outcomes = in_pool(options.threads, || {
         seeds
             .par_iter()
-            .map(|&seed| {
-                let seed = Seed(seed);
-                let interest = observer.map_or(Interest::None, |o| o.interest(seed));
-                // A seed to observe whose stored scores are not all there runs every solver, so
-                // that its observation is complete.
-                let mut stored: Vec<Option<SeedScore>> = entries
-                    .iter()
-                    .map(|entry| {
-                        (interest != Interest::Wanted)
-                            .then(|| store.load(entry.name(), seed))
-                            .flatten()
-                    })
-                    .collect();
-                let seed_observer = observer
-                    .filter(|_| interest != Interest::None)
-                    .filter(|_| stored.iter().any(Option::is_none))
-                    .and_then(|o| o.open(seed, &warn));
-                if seed_observer.is_some() {
-                    stored.fill(None);
-                }
-                let per_solver = entries
-                    .par_iter()
-                    .zip(stored)
-                    .map(|(entry, stored)| {
-                        let done = match stored {
-                            Some(score) => Ok((score, None)),
-                            None => {
-                                run_seed(experiment, entry, seed, store, seed_observer.as_deref())?
-                            }
-                        };
-                        progress.inc(1);
-                        Ok(done)
-                    })
-                    .collect::<Result<Vec<_>, WriteError>>();
-                if let Some(seed_observer) = seed_observer {
-                    seed_observer.close(&warn);
-                }
-                per_solver
-            })
-            .collect()
-    };
-    let outcomes = match options.threads {
-        None => run_all(),
-        Some(threads) => rayon::ThreadPoolBuilder::new()
+            .map(|&seed| run.every_solver(Seed(seed)))
+            .collect::<Result<Vec<_>, WriteError>>()
+    })??;
+    progress.finish_and_clear();
+    Ok(ExperimentResults {
+        solvers: by_solver(&entries, outcomes),
+        wall_time: started.elapsed(),
+    })
+}
+
+/// A bar over the rollouts on stderr if `shown`.
+fn progress_bar(shown: bool, rollouts: usize) -> ProgressBar {
+    match shown {
+        true => ProgressBar::new(rollouts as u64).with_style(
+            ProgressStyle::with_template("{bar:40} {pos}/{len} rollouts, {eta} left")
+                .expect("the template is valid"),
+        ),
+        false => ProgressBar::hidden(),
+    }
+}
+
+/// Runs `work` in a local pool of `threads`, or in rayon's global pool.
+fn in_pool<T: Send>(
+    threads: Option<usize>,
+    work: impl FnOnce() -> T + Send,
+) -> Result<T, RunError> {
+    match threads {
+        None => Ok(work()),
+        Some(threads) => Ok(rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build()
             .map_err(|e| RunError::ThreadPool {
                 threads,
                 message: e.to_string(),
             })?
-            .install(run_all),
-    }?;
-    progress.finish_and_clear();
-    // Seed-major rows to one column per solver, in seed order.
-    let mut by_solver: Vec<Vec<_>> = entries.iter().map(|_| Vec::new()).collect();
+            .install(work)),
+    }
+}
+
+/// A solver's outcome on one seed: its score and planning time (`None` if stored), or that it
+/// does not apply to the cell.
+type SolverOnSeed = Result<(SeedScore, Option<Duration>), NotApplicable>;
+
+/// What every seed of a run shares.
+struct SeedRun<'a> {
+    experiment: &'a Experiment,
+    entries: &'a [&'a SolverEntry],
+    store: &'a dyn SeedStore,
+    observer: Option<&'a dyn RunObserver>,
+    progress: &'a ProgressBar,
+}
+
+impl SeedRun<'_> {
+    /// Every solver on `seed`, side by side, in the experiment's order: stored scores where the
+    /// store has them, unless the seed is to be observed and some score is missing; then every
+    /// solver runs afresh, so that its observation is complete.
+    fn every_solver(&self, seed: Seed) -> Result<Vec<SolverOnSeed>, WriteError> {
+        let warn = |warning: &str| self.progress.suspend(|| eprintln!("warning: {warning}"));
+        let interest = self.observer.map_or(Interest::None, |o| o.interest(seed));
+        let mut stored: Vec<Option<SeedScore>> = self
+            .entries
+            .iter()
+            .map(|entry| {
+                (interest != Interest::Wanted)
+                    .then(|| self.store.load(entry.name(), seed))
+                    .flatten()
+            })
+            .collect();
+        let seed_observer = self
+            .observer
+            .filter(|_| interest != Interest::None)
+            .filter(|_| stored.iter().any(Option::is_none))
+            .and_then(|o| o.open(seed, &warn));
+        if seed_observer.is_some() {
+            stored.fill(None);
+        }
+        let per_solver = self
+            .entries
+            .par_iter()
+            .zip(stored)
+            .map(|(entry, stored)| {
+                let done = match stored {
+                    Some(score) => Ok((score, None)),
+                    None => run_seed(
+                        self.experiment,
+                        entry,
+                        seed,
+                        self.store,
+                        seed_observer.as_deref(),
+                    )?,
+                };
+                self.progress.inc(1);
+                Ok(done)
+            })
+            .collect::<Result<Vec<_>, WriteError>>();
+        if let Some(seed_observer) = seed_observer {
+            seed_observer.close(&warn);
+        }
+        per_solver
+    }
+}
+
+/// Seed-major outcomes to one column per solver, in seed order, each scored and summarised.
+fn by_solver(entries: &[&SolverEntry], outcomes: Vec<Vec<SolverOnSeed>>) -> Vec<SolverResults> {
+    let mut columns: Vec<Vec<SolverOnSeed>> = entries.iter().map(|_| Vec::new()).collect();
     for per_solver in outcomes {
-        for (column, outcome) in by_solver.iter_mut().zip(per_solver) {
+        for (column, outcome) in columns.iter_mut().zip(per_solver) {
             column.push(outcome);
         }
     }
-    let solvers = entries
+    entries
         .iter()
-        .zip(by_solver)
+        .zip(columns)
         .map(|(entry, column)| {
             let per_seed: Result<Vec<_>, NotApplicable> = column.into_iter().collect();
             SolverResults {
@@ -267,11 +409,7 @@ pub fn run_resuming(
                 }),
             }
         })
-        .collect();
-    Ok(ExperimentResults {
-        solvers,
-        wall_time: started.elapsed(),
-    })
+        .collect()
 }
 
 /// [`run_resuming`] with the observer that `observers` give `experiment`'s run.
@@ -298,7 +436,7 @@ fn run_seed(
     seed: Seed,
     store: &dyn SeedStore,
     observer: Option<&dyn SeedObserver>,
-) -> Result<Result<(SeedScore, Option<Duration>), NotApplicable>, WriteError> {
+) -> Result<SolverOnSeed, WriteError> {
     let mut solver_observer = observer.map(|o| o.solver(entry.name()));
     let rollout_observer: &mut dyn RolloutObserver = match &mut solver_observer {
         Some(o) => o.as_mut(),
