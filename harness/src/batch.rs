@@ -6,6 +6,7 @@
 use std::io;
 use std::path::Path;
 use std::sync::Arc;
+use std::time::Duration;
 
 use thiserror::Error;
 
@@ -69,10 +70,64 @@ pub enum BatchError {
     Incomplete { missing: Vec<String>, stale: usize },
 }
 
+impl BatchError {
+    /// `cell · solver · seed` of each unit a merge found missing; empty for any other error.
+    pub fn missing_units(&self) -> &[String] {
+        match self {
+            BatchError::Incomplete { missing, .. } => missing,
+            _ => &[],
+        }
+    }
+}
+
 /// One cell of a batch: its results and what its per-seed files held.
 pub struct BatchCell {
     pub cell: CellResults,
     pub store: StoreCounts,
+}
+
+/// What a batch ran, added up over its cells: the closing line of `reproduce`, `merge` and
+/// `sweep`.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Totals {
+    pub cells: usize,
+    /// (cell, seed) pairs: each is one truth and noise that every solver of its cell ran on.
+    pub seeds: u64,
+    /// Rollouts of the solvers that apply to their cells.
+    pub rollouts: usize,
+    /// What the cells found in their per-seed files.
+    pub store: StoreCounts,
+}
+
+impl Totals {
+    pub fn of<'a>(cells: impl IntoIterator<Item = (&'a CellResults, StoreCounts)>) -> Self {
+        cells
+            .into_iter()
+            .fold(Totals::default(), |total, (cell, store)| Totals {
+                cells: total.cells + 1,
+                seeds: total.seeds + u64::from(cell.experiment.seeds),
+                rollouts: total.rollouts + cell.rollouts(),
+                store: total.store.add(store),
+            })
+    }
+
+    /// E.g. `20 seeds of 11 cells (shard 1/2), 800 rollouts (0 resumed from per-seed files), in
+    /// 29.0 s: 7.6 seeds/s, 27.6 rollouts/s. Results in results/`, with `cells` named `unit`.
+    pub fn closing_line(&self, unit: &str, part: Part, wall_time: Duration, out: &Path) -> String {
+        let seconds = wall_time.as_secs_f64();
+        format!(
+            "{} seeds of {} {unit}{}, {} rollouts ({} resumed from per-seed files), in \
+             {seconds:.1} s: {:.1} seeds/s, {:.1} rollouts/s. Results in {}/",
+            self.seeds,
+            self.cells,
+            part.suffix(),
+            self.rollouts,
+            self.store.resumed,
+            self.seeds as f64 / seconds,
+            self.rollouts as f64 / seconds,
+            out.display()
+        )
+    }
 }
 
 /// The cells of a batch and what it is, for the writers' registry.

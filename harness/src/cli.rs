@@ -19,8 +19,9 @@
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::time::Duration;
 
-use crate::batch::{BatchError, Part};
+use crate::batch::{Part, Totals};
 use crate::experiment::{ConfigError, LoadError, load_experiment};
 use crate::fixtures::{self, FixtureError};
 use crate::fs::WriteError;
@@ -28,12 +29,16 @@ use crate::output;
 use crate::paper::{self, ReproduceError, ReproduceOptions};
 use crate::record::{self, RecordOptions, Recordings, SeedList};
 use crate::registry::Registry;
-use crate::run::{NoObservers, NoStore, ObserveRuns, RunError, RunOptions, run_observed};
+use crate::run::{
+    BothObservers, NoObservers, NoStore, ObserveRuns, RunError, RunOptions, run_observed,
+};
 use crate::shards::{Shard, ShardError};
 use crate::sweep::{self, SweepError, SweepOptions};
+use crate::trajectories::Trajectories;
 use crate::writers::{Registration, Writer, WritersError};
 use clap::error::ErrorKind;
 use clap::{Args, Parser, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
 use thiserror::Error;
 
 #[derive(Parser)]
@@ -50,105 +55,146 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Runs every solver of an experiment file on its seeds and writes the results.
-    Run {
-        /// The experiment file (TOML).
-        experiment: PathBuf,
-        /// Output folder [default: results/<name>]
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// Runs seeds 0..N instead of the file's count.
-        #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
-        seeds: Option<u32>,
-        /// Threads of a local rayon pool [default: one per core].
-        #[arg(long, value_parser = clap::value_parser!(u16).range(1..))]
-        threads: Option<u16>,
-        /// Runs these solvers instead of the file's list, e.g. bilqr,random+ekf.
-        #[arg(long, value_name = "LIST", value_delimiter = ',')]
-        solvers: Option<Vec<String>>,
-        /// The solver the others are compared with in the summary's paired sign tests
-        /// [default: the file's `reference`, or its first solver].
-        #[arg(long, value_name = "NAME")]
-        reference: Option<String>,
-        #[command(flatten)]
-        record: RecordArgs,
-    },
+    Run(RunCommand),
     /// Runs every cell of Tables I and II and the time-varying run, resuming from the per-seed
     /// files of an earlier run, and writes the tables and plots.
-    Reproduce {
-        /// Runs seeds 0..N of every cell instead of each file's count.
-        #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
-        seeds: Option<u32>,
-        /// Output folder.
-        #[arg(long, default_value = "results")]
-        out: PathBuf,
-        /// Threads of a local rayon pool [default: one per core].
-        #[arg(long, value_parser = clap::value_parser!(u16).range(1..))]
-        threads: Option<u16>,
-        /// Folder of the experiment files (table1/, table2/, time-varying.toml).
-        #[arg(long, default_value = "harness/experiments")]
-        experiments: PathBuf,
-        /// Runs only shard I of N of the (cell, seed) units and writes their per-seed files; `miac
-        /// merge` then writes the tables [default inside a Slurm array: its task's shard].
-        #[arg(long, value_name = "I/N")]
-        shard: Option<Shard>,
-        #[command(flatten)]
-        record: RecordArgs,
-    },
+    Reproduce(ReproduceCommand),
     /// Writes the tables, plots and result files of `reproduce` from the per-seed files its
     /// shards wrote; lists every missing (cell, solver, seed) and fails if any is missing.
-    Merge {
-        /// The seeds the shards ran, 0..N of every cell.
-        #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
-        seeds: Option<u32>,
-        /// The shards' output folder.
-        #[arg(long, default_value = "results")]
-        out: PathBuf,
-        /// Folder of the experiment files.
-        #[arg(long, default_value = "harness/experiments")]
-        experiments: PathBuf,
-    },
+    Merge(MergeCommand),
     /// Runs every point of a sweep file (a base experiment and axes over its fields), resuming
     /// from per-seed files, and writes sweep.csv, summary.md and the plots.
-    Sweep {
-        /// The sweep file (TOML).
-        sweep: PathBuf,
-        /// Runs seeds 0..N of every point instead of the file's count.
-        #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
-        seeds: Option<u32>,
-        /// Output folder [default: results/sweeps/<name>]
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// Threads of a local rayon pool [default: one per core].
-        #[arg(long, value_parser = clap::value_parser!(u16).range(1..))]
-        threads: Option<u16>,
-        /// Runs only shard I of N of the (point, seed) units and writes their per-seed files;
-        /// `--merge` then writes the tables [default inside a Slurm array: its task's shard].
-        #[arg(long, value_name = "I/N", conflicts_with = "merge")]
-        shard: Option<Shard>,
-        /// Runs nothing: writes the tables and plots from the per-seed files the shards wrote,
-        /// and lists every missing (point, solver, seed) if any is missing.
-        #[arg(long)]
-        merge: bool,
-        #[command(flatten)]
-        record: RecordArgs,
-    },
+    Sweep(SweepCommand),
     /// Recomputes the golden fixtures and lists every value that moved; --write replaces them.
-    Fixtures {
-        /// Rewrites the fixture files from the current code instead of checking them.
-        #[arg(long)]
-        write: bool,
-        /// Folder of the experiment files.
-        #[arg(long, default_value = "harness/experiments")]
-        experiments: PathBuf,
-        /// Folder of the fixture files.
-        #[arg(long, default_value = "fixtures")]
-        fixtures: PathBuf,
-    },
+    Fixtures(FixturesCommand),
     /// Prints the command that opens a recording in the Rerun viewer.
     View {
         /// A recording written by `--record`.
         file: PathBuf,
     },
+}
+
+#[derive(Args)]
+struct RunCommand {
+    /// The experiment file (TOML).
+    experiment: PathBuf,
+    /// Output folder [default: results/<name>]
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Runs seeds 0..N instead of the file's count.
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
+    seeds: Option<u32>,
+    #[command(flatten)]
+    threads: ThreadArgs,
+    /// Runs these solvers instead of the file's list, e.g. bilqr,random+ekf.
+    #[arg(long, value_name = "LIST", value_delimiter = ',')]
+    solvers: Option<Vec<String>>,
+    /// The solver the others are compared with in the summary's paired sign tests
+    /// [default: the file's `reference`, or its first solver].
+    #[arg(long, value_name = "NAME")]
+    reference: Option<String>,
+    #[command(flatten)]
+    watch: WatchArgs,
+}
+
+#[derive(Args)]
+struct ReproduceCommand {
+    /// Runs seeds 0..N of every cell instead of each file's count.
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
+    seeds: Option<u32>,
+    /// Output folder.
+    #[arg(long, default_value = "results")]
+    out: PathBuf,
+    #[command(flatten)]
+    threads: ThreadArgs,
+    /// Folder of the experiment files (table1/, table2/, time-varying.toml).
+    #[arg(long, default_value = "harness/experiments")]
+    experiments: PathBuf,
+    /// Runs only shard I of N of the (cell, seed) units and writes their per-seed files; `miac
+    /// merge` then writes the tables [default inside a Slurm array: its task's shard].
+    #[arg(long, value_name = "I/N")]
+    shard: Option<Shard>,
+    #[command(flatten)]
+    watch: WatchArgs,
+}
+
+#[derive(Args)]
+struct MergeCommand {
+    /// The seeds the shards ran, 0..N of every cell.
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
+    seeds: Option<u32>,
+    /// The shards' output folder.
+    #[arg(long, default_value = "results")]
+    out: PathBuf,
+    /// Folder of the experiment files.
+    #[arg(long, default_value = "harness/experiments")]
+    experiments: PathBuf,
+}
+
+#[derive(Args)]
+struct SweepCommand {
+    /// The sweep file (TOML).
+    sweep: PathBuf,
+    /// Runs seeds 0..N of every point instead of the file's count.
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
+    seeds: Option<u32>,
+    /// Output folder [default: results/sweeps/<name>]
+    #[arg(long)]
+    out: Option<PathBuf>,
+    #[command(flatten)]
+    threads: ThreadArgs,
+    /// Runs only shard I of N of the (point, seed) units and writes their per-seed files;
+    /// `--merge` then writes the tables [default inside a Slurm array: its task's shard].
+    #[arg(long, value_name = "I/N", conflicts_with = "merge")]
+    shard: Option<Shard>,
+    /// Runs nothing: writes the tables and plots from the per-seed files the shards wrote,
+    /// and lists every missing (point, solver, seed) if any is missing.
+    #[arg(long)]
+    merge: bool,
+    #[command(flatten)]
+    watch: WatchArgs,
+}
+
+#[derive(Args)]
+struct FixturesCommand {
+    /// Rewrites the fixture files from the current code instead of checking them.
+    #[arg(long)]
+    write: bool,
+    /// Folder of the experiment files.
+    #[arg(long, default_value = "harness/experiments")]
+    experiments: PathBuf,
+    /// Folder of the fixture files.
+    #[arg(long, default_value = "fixtures")]
+    fixtures: PathBuf,
+}
+
+/// How the rollouts of a command run: `--threads`, and a progress bar on a terminal.
+#[derive(Args)]
+struct ThreadArgs {
+    /// Threads of a local rayon pool [default: one per core].
+    #[arg(long, value_parser = clap::value_parser!(u16).range(1..))]
+    threads: Option<u16>,
+}
+
+impl ThreadArgs {
+    fn run_options(&self) -> RunOptions {
+        RunOptions {
+            threads: self.threads.map(usize::from),
+            progress: std::io::stderr().is_terminal(),
+            ..RunOptions::default()
+        }
+    }
+}
+
+/// What watches the runs of `run`, `reproduce` and `sweep`.
+#[derive(Args)]
+struct WatchArgs {
+    /// Writes each step's true state, observation, input, belief mean and θ variances, per solver
+    /// and seed, to trajectories.csv in each cell's folder.
+    #[arg(long)]
+    trajectories: bool,
+    #[command(flatten)]
+    record: RecordArgs,
 }
 
 #[derive(Args)]
@@ -196,6 +242,8 @@ enum CliError {
     FixturesMoved(usize),
     #[error("{path}: {problem}")]
     View { path: PathBuf, problem: String },
+    #[error("cannot fingerprint the running program: {0}")]
+    Program(std::io::Error),
 }
 
 /// Parses the command line and runs the command with `registry`'s solvers; the exit code is 0, 1
@@ -232,15 +280,8 @@ pub fn main(registry: Registry) -> ExitCode {
     match execute(cli.command, &registry) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            if let CliError::Reproduce(ReproduceError::Batch(BatchError::Incomplete {
-                missing,
-                ..
-            }))
-            | CliError::Sweep(SweepError::Batch(BatchError::Incomplete { missing, .. })) = &e
-            {
-                for unit in missing {
-                    eprintln!("missing: {unit}");
-                }
+            for unit in e.missing_units() {
+                eprintln!("missing: {unit}");
             }
             eprintln!("error: {e}");
             ExitCode::from(match e {
@@ -251,174 +292,213 @@ pub fn main(registry: Registry) -> ExitCode {
     }
 }
 
-fn execute(command: Command, registry: &Registry) -> Result<(), CliError> {
-    let progress = std::io::stderr().is_terminal();
-    match command {
-        Command::Run {
-            experiment,
-            out,
-            seeds,
-            threads,
-            solvers,
-            reference,
-            record,
-        } => {
-            let mut experiment = load_experiment(&experiment, registry, seeds)?;
-            if let Some(solvers) = solvers {
-                experiment.set_solvers(solvers, registry)?;
-            }
-            if let Some(reference) = reference {
-                experiment.set_reference(reference)?;
-            }
-            let options = RunOptions {
-                threads: threads.map(usize::from),
-                progress,
-                ..RunOptions::default()
-            };
-            let out = out.unwrap_or_else(|| PathBuf::from("results").join(&experiment.name));
-            let me = Writer::this_process(format!("run {}", experiment.name), None);
-            let _registration = Registration::acquire(&out, &me, &|w| eprintln!("warning: {w}"))?;
-            let recordings = record.recordings();
-            let observers: &dyn ObserveRuns = match &recordings {
-                Some(recordings) => recordings,
-                None => &NoObservers,
-            };
-            let results = run_observed(&experiment, registry, &options, &NoStore, observers)?;
-            output::write_outputs(&out, &experiment, &results)?;
-            println!("{}", output::summary_markdown(&experiment, &results));
-            println!("{}", output::timing_markdown(&results));
-            println!("Results in {}/", out.display());
-            print_recordings(recordings.as_ref());
+impl CliError {
+    /// The units a merge found missing, listed above its error line.
+    fn missing_units(&self) -> &[String] {
+        match self {
+            CliError::Reproduce(ReproduceError::Batch(batch))
+            | CliError::Sweep(SweepError::Batch(batch)) => batch.missing_units(),
+            _ => &[],
         }
-        Command::Reproduce {
-            seeds,
-            out,
-            threads,
-            experiments,
-            shard,
-            record,
-        } => {
-            let options = ReproduceOptions {
-                experiments,
-                out,
-                seeds,
-                run: RunOptions {
-                    threads: threads.map(usize::from),
-                    progress,
-                    ..RunOptions::default()
-                },
-                part: Part::of(shard)?,
-            };
-            let recordings = record.recordings();
-            let observers: &dyn ObserveRuns = match &recordings {
-                Some(recordings) => recordings,
-                None => &NoObservers,
-            };
-            let done = paper::reproduce(&options, registry, observers)?;
-            print_reproduction(&done, &options);
-            print_recordings(recordings.as_ref());
-        }
-        Command::Merge {
-            seeds,
-            out,
-            experiments,
-        } => {
-            let options = ReproduceOptions {
-                experiments,
-                out,
-                seeds,
-                run: RunOptions::default(),
-                part: Part::Merge,
-            };
-            let done = paper::reproduce(&options, registry, &NoObservers)?;
-            print_reproduction(&done, &options);
-        }
-        Command::Sweep {
-            sweep,
-            seeds,
-            out,
-            threads,
-            shard,
-            merge,
-            record,
-        } => {
-            let loaded = sweep::load_sweep(&sweep, registry, seeds)?;
-            let options = SweepOptions {
-                out: out.unwrap_or_else(|| PathBuf::from("results/sweeps").join(&loaded.name)),
-                run: RunOptions {
-                    threads: threads.map(usize::from),
-                    progress,
-                    ..RunOptions::default()
-                },
-                part: if merge { Part::Merge } else { Part::of(shard)? },
-            };
-            let seeds = loaded.seeds();
-            let points = loaded.points.len();
-            let recordings = record.recordings();
-            let observers: &dyn ObserveRuns = match &recordings {
-                Some(recordings) => recordings,
-                None => &NoObservers,
-            };
-            let done = sweep::run_sweep(loaded, &options, registry, observers)?;
-            if !done.markdown.is_empty() {
-                println!("{}", done.markdown);
-            }
-            let rollouts: usize = done.cells.iter().map(|c| c.cell.rollouts()).sum();
-            let resumed = done
-                .cells
-                .iter()
-                .fold(0, |total, c| total + c.store.resumed);
-            let seconds = done.wall_time.as_secs_f64();
-            println!(
-                "{seeds} seeds of {points} points{}, {rollouts} rollouts ({resumed} resumed from \
-                 per-seed files), in {seconds:.1} s: {:.1} seeds/s. Results in {}/",
-                options.part.suffix(),
-                seeds as f64 / seconds,
-                options.out.display()
-            );
-            print_recordings(recordings.as_ref());
-        }
-        Command::Fixtures {
-            write,
-            experiments,
-            fixtures,
-        } => {
-            if write {
-                let written = fixtures::write_all(&experiments, &fixtures, registry)?;
-                println!("Wrote {written} fixtures to {}/", fixtures.display());
-            } else {
-                let differences = fixtures::check_all(&experiments, &fixtures, registry)?;
-                if !differences.is_empty() {
-                    print!("{}", fixtures::listing(&differences));
-                    return Err(CliError::FixturesMoved(differences.len()));
-                }
-                println!("Every fixture in {}/ matches.", fixtures.display());
-            }
-        }
-        Command::View { file } => view(&file)?,
     }
+}
+
+fn execute(command: Command, registry: &Registry) -> Result<(), CliError> {
+    match command {
+        Command::Run(command) => run(command, registry),
+        Command::Reproduce(command) => reproduce(command, registry),
+        Command::Merge(command) => merge(command, registry),
+        Command::Sweep(command) => sweep(command, registry),
+        Command::Fixtures(command) => fixtures(command, registry),
+        Command::View { file } => view(&file),
+    }
+}
+
+/// What watches a command's runs: the recordings of `--record` and the trajectories of
+/// `--trajectories`, if asked for.
+struct Watchers {
+    recordings: Option<Recordings>,
+    trajectories: Option<Trajectories>,
+}
+
+impl Watchers {
+    /// Trajectories into `out` (`per_cell`: into `out/<name>/` for each cell).
+    fn new(watch: WatchArgs, out: &Path, per_cell: bool) -> Result<Self, CliError> {
+        let WatchArgs {
+            trajectories,
+            record,
+        } = watch;
+        let trajectories = match (trajectories, per_cell) {
+            (false, _) => None,
+            (true, true) => Some(Trajectories::per_cell(out)),
+            (true, false) => Some(Trajectories::in_folder(out)),
+        };
+        Ok(Self {
+            recordings: record.recordings(),
+            trajectories: trajectories.transpose().map_err(CliError::Program)?,
+        })
+    }
+
+    /// Calls `work` with them as the observers of its runs.
+    fn observing<R>(&self, work: impl FnOnce(&dyn ObserveRuns) -> R) -> R {
+        match (&self.recordings, &self.trajectories) {
+            (Some(recordings), Some(trajectories)) => {
+                work(&BothObservers(recordings, trajectories))
+            }
+            (Some(recordings), None) => work(recordings),
+            (None, Some(trajectories)) => work(trajectories),
+            (None, None) => work(&NoObservers),
+        }
+    }
+}
+
+fn run(command: RunCommand, registry: &Registry) -> Result<(), CliError> {
+    let mut experiment = load_experiment(&command.experiment, registry, command.seeds)?;
+    if let Some(solvers) = command.solvers {
+        experiment.set_solvers(solvers, registry)?;
+    }
+    if let Some(reference) = command.reference {
+        experiment.set_reference(reference)?;
+    }
+    let out = command
+        .out
+        .unwrap_or_else(|| PathBuf::from("results").join(&experiment.name));
+    let me = Writer::this_process(format!("run {}", experiment.name), None);
+    let _registration = Registration::acquire(&out, &me, &|w| eprintln!("warning: {w}"))?;
+    let watchers = Watchers::new(command.watch, &out, false)?;
+    let options = command.threads.run_options();
+    let results = watchers.observing(|observers| {
+        run_observed(&experiment, registry, &options, &NoStore, observers)
+    })?;
+    output::write_outputs(&out, &experiment, &results)?;
+    println!("{}", output::summary_markdown(&experiment, &results));
+    println!("{}", output::timing_markdown(&results));
+    println!("Results in {}/", out.display());
+    print_recordings(watchers.recordings.as_ref());
     Ok(())
 }
 
-/// The tables (not for a shard, which writes none) and what the reproduction ran, how fast.
-fn print_reproduction(done: &paper::Reproduction, options: &ReproduceOptions) {
-    if !done.markdown.is_empty() {
-        println!("{}", done.markdown);
-    }
-    let seconds = done.wall_time.as_secs_f64();
-    let counts = done.store_counts();
-    let part = options.part.suffix();
-    println!(
-        "{} seeds of {} cells{part}, {} rollouts ({} resumed from per-seed files), in \
-         {seconds:.1} s: {:.1} seeds/s, {:.1} rollouts/s. Results in {}/",
-        done.seeds(),
-        done.cells.len(),
-        done.rollouts(),
-        counts.resumed,
-        done.seeds() as f64 / seconds,
-        done.rollouts() as f64 / seconds,
-        options.out.display()
+fn reproduce(command: ReproduceCommand, registry: &Registry) -> Result<(), CliError> {
+    let options = ReproduceOptions {
+        experiments: command.experiments,
+        out: command.out,
+        seeds: command.seeds,
+        run: command.threads.run_options(),
+        part: Part::of(command.shard)?,
+    };
+    let watchers = Watchers::new(command.watch, &options.out, true)?;
+    let done = watchers.observing(|observers| paper::reproduce(&options, registry, observers))?;
+    print_reproduction(&done, &options);
+    print_recordings(watchers.recordings.as_ref());
+    Ok(())
+}
+
+fn merge(command: MergeCommand, registry: &Registry) -> Result<(), CliError> {
+    let options = ReproduceOptions {
+        experiments: command.experiments,
+        out: command.out,
+        seeds: command.seeds,
+        run: RunOptions::default(),
+        part: Part::Merge,
+    };
+    let done = paper::reproduce(&options, registry, &NoObservers)?;
+    print_reproduction(&done, &options);
+    Ok(())
+}
+
+fn sweep(command: SweepCommand, registry: &Registry) -> Result<(), CliError> {
+    let loaded = load_sweep_saying_its_size(&command.sweep, registry, command.seeds)?;
+    let options = SweepOptions {
+        out: command
+            .out
+            .unwrap_or_else(|| PathBuf::from("results/sweeps").join(&loaded.name)),
+        run: command.threads.run_options(),
+        part: match command.merge {
+            true => Part::Merge,
+            false => Part::of(command.shard)?,
+        },
+    };
+    let watchers = Watchers::new(command.watch, &options.out, true)?;
+    let done =
+        watchers.observing(|observers| sweep::run_sweep(loaded, &options, registry, observers))?;
+    print_closing(
+        &done.markdown,
+        &done.totals(),
+        "points",
+        options.part,
+        done.wall_time,
+        &options.out,
     );
+    print_recordings(watchers.recordings.as_ref());
+    Ok(())
+}
+
+/// Loads a sweep, saying its size on stderr before its points are built and checked, with a
+/// progress bar on a terminal: a grid typed too large shows itself at once.
+fn load_sweep_saying_its_size(
+    file: &Path,
+    registry: &Registry,
+    seeds: Option<u32>,
+) -> Result<sweep::Sweep, SweepError> {
+    let plan = sweep::plan_sweep(file, registry, seeds)?;
+    let size = plan.size();
+    eprintln!("sweep {}: {size}", plan.name());
+    let bar = match std::io::stderr().is_terminal() {
+        true => ProgressBar::new(size.points as u64).with_style(
+            ProgressStyle::with_template("{bar:40} {pos}/{len} points checked, {eta} left")
+                .expect("the template is valid"),
+        ),
+        false => ProgressBar::hidden(),
+    };
+    let sweep = plan.points(&mut |built| bar.set_position(built as u64));
+    bar.finish_and_clear();
+    sweep
+}
+
+fn fixtures(command: FixturesCommand, registry: &Registry) -> Result<(), CliError> {
+    let FixturesCommand {
+        write,
+        experiments,
+        fixtures,
+    } = command;
+    if write {
+        let written = fixtures::write_all(&experiments, &fixtures, registry)?;
+        println!("Wrote {written} fixtures to {}/", fixtures.display());
+        return Ok(());
+    }
+    let differences = fixtures::check_all(&experiments, &fixtures, registry)?;
+    if !differences.is_empty() {
+        print!("{}", fixtures::listing(&differences));
+        return Err(CliError::FixturesMoved(differences.len()));
+    }
+    println!("Every fixture in {}/ matches.", fixtures.display());
+    Ok(())
+}
+
+fn print_reproduction(done: &paper::Reproduction, options: &ReproduceOptions) {
+    print_closing(
+        &done.markdown,
+        &done.totals(),
+        "cells",
+        options.part,
+        done.wall_time,
+        &options.out,
+    );
+}
+
+/// The tables (not for a shard, which writes none) and what the batch ran, how fast.
+fn print_closing(
+    markdown: &str,
+    totals: &Totals,
+    unit: &str,
+    part: Part,
+    wall_time: Duration,
+    out: &Path,
+) {
+    if !markdown.is_empty() {
+        println!("{markdown}");
+    }
+    println!("{}", totals.closing_line(unit, part, wall_time, out));
 }
 
 fn print_recordings(recordings: Option<&Recordings>) {

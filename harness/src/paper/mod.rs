@@ -8,12 +8,11 @@ use std::time::{Duration, Instant};
 
 use thiserror::Error;
 
-use crate::batch::{Batch, BatchCell, BatchError, Part, run_batch};
+use crate::batch::{Batch, BatchCell, BatchError, Part, Totals, run_batch};
 use crate::experiment::LoadError;
 use crate::fs::{WriteError, write_atomic};
 use crate::registry::Registry;
 use crate::run::{CellResults, ObserveRuns, RunOptions};
-use crate::seed_files::StoreCounts;
 mod cells;
 pub mod plots;
 pub mod tables;
@@ -52,23 +51,8 @@ pub struct Reproduction {
 }
 
 impl Reproduction {
-    pub fn rollouts(&self) -> usize {
-        self.cells.iter().map(|c| c.cell.rollouts()).sum()
-    }
-
-    /// (cell, seed) pairs: each is one truth and noise that every solver of its cell ran on.
-    pub fn seeds(&self) -> u64 {
-        self.cells
-            .iter()
-            .map(|c| u64::from(c.cell.experiment.seeds))
-            .sum()
-    }
-
-    /// What the cells found in their per-seed files, added up.
-    pub fn store_counts(&self) -> StoreCounts {
-        self.cells
-            .iter()
-            .fold(StoreCounts::default(), |total, c| total.add(c.store))
+    pub fn totals(&self) -> Totals {
+        Totals::of(self.cells.iter().map(|c| (&c.cell, c.store)))
     }
 }
 
