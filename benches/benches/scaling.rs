@@ -33,12 +33,12 @@ fn scaling(c: &mut Criterion) {
     for ntheta in PARAMETERS {
         let (mut bilqr, b0, n) = one_iteration_planner(ntheta);
         group.bench_with_input(BenchmarkId::new(sizes(n), ntheta), &ntheta, |b, _| {
-            b.iter(|| bilqr.optimise(&b0).expect("finite plan"))
+            b.iter(|| bilqr.optimise(&b0))
         });
         let started = Instant::now();
         let repeats = 3;
         for _ in 0..repeats {
-            bilqr.optimise(&b0).expect("finite plan");
+            bilqr.optimise(&b0);
         }
         points.push((
             (n as f64).ln(),

@@ -1,27 +1,21 @@
 //! One-unit-in-the-last-place perturbations at named points of the computation, for the golden
 //! fixtures' rounding spreads (docs/design.md, "Golden fixtures"). With the cargo feature
 //! `perturb` a process-wide setting chooses the points; without it [`ulp`] is the identity.
+//!
+//! This crate owns the mechanism and its own point, the plant's step. The other points are
+//! quantities that estimators compute from a plant's model; the crates that compute them mark
+//! them with [`ulp_all`] and say what they are and what a fixture calls them
+//! (`solvers::perturbation_name`).
 
 /// A place where a value may be moved by one ulp.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Point {
     /// Every state a plant's `step` returns.
     PlantStep = 1,
-    /// The EKF's predicted covariance `Σp`.
+    /// A covariance predicted one step through the plant's model.
     PredictedCovariance = 2,
-    /// The regression estimator's accumulated information matrix.
+    /// An information matrix accumulated from the plant's regressors.
     RegressionInformation = 4,
-}
-
-impl Point {
-    /// The name a fixture file gives the point.
-    pub fn name(self) -> &'static str {
-        match self {
-            Point::PlantStep => "plant step",
-            Point::PredictedCovariance => "EKF predicted covariance",
-            Point::RegressionInformation => "regression information",
-        }
-    }
 }
 
 /// Every point, in the order of their bits.

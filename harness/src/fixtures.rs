@@ -231,7 +231,10 @@ pub fn annotate(fixture: &mut Value, runs: &[Value]) {
     let header = serde_json::json!({
         "perturbations": perturbations()
             .iter()
-            .map(|(p, up)| format!("{} {}", p.name(), if *up { "+1 ulp" } else { "-1 ulp" }))
+            .map(|(p, up)| {
+                let sign = if *up { "+1 ulp" } else { "-1 ulp" };
+                format!("{} {sign}", solvers::perturbation_name(*p))
+            })
             .collect::<Vec<_>>(),
         "sensitive_rows": counted(true),
         "exact_rows": counted(false),

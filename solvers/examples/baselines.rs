@@ -1,6 +1,7 @@
-//! Prints the numbers of the baselines (SPEC §4 MPC and Regression) over 150 seeds: time and QP
-//! solves per MPC plan on every MIAC cell, MIAC success and cost against random inputs, and the
-//! regression's final `tr(Σθθ)` and `log p`. Run with `cargo run --release --example baselines`.
+//! Prints the numbers of the baselines (docs/spec.md §4 MPC and Regression) over 150 seeds: time
+//! and QP solves per MPC plan on every MIAC cell, MIAC success and cost against random inputs, and
+//! the regression's final `tr(Σθθ)` and `log p`. Run with `cargo run --release --example
+//! baselines`.
 
 #[path = "../tests/common/mod.rs"]
 mod common;

@@ -11,6 +11,7 @@ mod cost;
 mod dense;
 mod ekf;
 mod mpc;
+mod perturbation;
 mod planner;
 mod random;
 mod regression;
@@ -24,6 +25,7 @@ pub use ekf::{
     CovarianceStep, Ekf, Estimator, EstimatorError, is_positive_definite, repair_positive_definite,
 };
 pub use mpc::{Mpc, MpcError};
+pub use perturbation::perturbation_name;
 pub use planner::{Plan, PlanError, PlanReport, Planner, PredictedHorizon, Termination};
 pub use random::RandomPlanner;
 pub use regression::{NotApplicable, Regression};

@@ -57,9 +57,9 @@ fn assert_second_plan_does_not_allocate(
     };
     let mut bilqr = Bilqr::new(plant.clone(), cost, settings);
     let b0 = bilqr.belief_vector(&Belief::from_prior(&spec.prior, spec.dims.nx));
-    bilqr.optimise(&b0).unwrap();
+    bilqr.optimise(&b0);
     let before = allocations();
-    let (_, iterations) = bilqr.optimise(&b0).unwrap();
+    let (_, iterations) = bilqr.optimise(&b0);
     let allocated = allocations() - before;
     assert_eq!(
         allocated, 0,

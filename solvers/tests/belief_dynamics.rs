@@ -132,7 +132,7 @@ fn belief_jacobians_match_central_differences() {
             dynamics
                 .step(plant, &mut transition, &b, &a, &mut next)
                 .unwrap();
-            dynamics.linearize(plant, &transition, &b, &a, &mut a_tilde, &mut b_tilde);
+            dynamics.linearize(plant, &mut transition, &mut a_tilde, &mut b_tilde);
 
             let mut f = |b: &DVector<f64>, a: &[f64]| {
                 let mut out = DVector::from_element(nb, f64::NAN);
@@ -180,14 +180,7 @@ fn aircraft_inputs_move_the_covariance() {
     dynamics
         .step(plant.as_ref(), &mut transition, &b, &[1.0, 0.0], &mut next)
         .unwrap();
-    dynamics.linearize(
-        plant.as_ref(),
-        &transition,
-        &b,
-        &[1.0, 0.0],
-        &mut a_tilde,
-        &mut b_tilde,
-    );
+    dynamics.linearize(plant.as_ref(), &mut transition, &mut a_tilde, &mut b_tilde);
     let n = plant.spec().dims.n();
     assert!(b_tilde.view((n, 0), (nb - n, 1)).amax() > 1e-3);
 }

@@ -121,7 +121,7 @@ fn one_iteration_reaches_lqr_on_linear_quadratic_problem() {
     };
     let mut bilqr = Bilqr::new(Arc::new(plant), cost, settings);
     let b0 = bilqr.belief_vector(&prior);
-    let (_, iterations) = bilqr.optimise(&b0).unwrap();
+    let (_, iterations) = bilqr.optimise(&b0);
     assert_eq!(iterations, 1);
     for (t, (got, want)) in bilqr.planned_actions().iter().zip(&expected).enumerate() {
         let err = (got - want).amax();
@@ -293,7 +293,7 @@ fn bilqr_plan_matches_reference_qp_with_active_bounds_on_linear_plant() {
 
     let mut bilqr = Bilqr::new(plant.clone(), cost, settings);
     let b0 = bilqr.belief_vector(&belief);
-    let (termination, iterations) = bilqr.optimise(&b0).unwrap();
+    let (termination, iterations) = bilqr.optimise(&b0);
     let plan = bilqr.planned_actions();
     assert_eq!(plan.len(), horizon);
     let mut worst = 0.0_f64;
@@ -370,7 +370,7 @@ fn converged_plans_are_stationary_points_of_the_belief_cost_for_every_measure() 
             lambda_rest: 1e-3,
         };
         let mut bilqr = Bilqr::new(plant.clone(), cost.clone(), settings.clone());
-        let (termination, iterations) = bilqr.optimise(&bilqr.belief_vector(&belief)).unwrap();
+        let (termination, iterations) = bilqr.optimise(&bilqr.belief_vector(&belief));
         let plan = bilqr.planned_actions().to_vec();
         let zeros = vec![DVector::zeros(2); plan.len()];
         let initial = plan_cost_gradient(plant.as_ref(), &cost, &belief, &zeros);

@@ -143,7 +143,7 @@ fn ekf_matches_kalman_filter_on_linear_plant() {
     }
 }
 
-/// SPEC §1: a true state past this has diverged; below it no covariance may need repair.
+/// docs/spec.md §1: a true state past this has diverged; below it no covariance may need repair.
 const DIVERGENCE_THRESHOLD: f64 = 1e6;
 
 /// The EKF symmetrises and repairs (`repair_positive_definite`), so "Σ stays symmetric positive

@@ -183,12 +183,12 @@ fn sysid_cost(plant: &dyn Plant) -> Cost {
     }
 }
 
-/// Largest true `|x|` past which SPEC §1 calls a seed diverged.
+/// Largest true `|x|` past which docs/spec.md §1 calls a seed diverged.
 const DIVERGED: f64 = 1e6;
 
 /// `(|μθ − θ|, μθ − θ, log p)` of each seed after `steps` random inputs, `None` for seeds whose
-/// true state diverged: the explicit-Euler pole can spin up without bound (SPEC §2.1), and once
-/// the states overflow no estimator stays finite. Every other seed must succeed.
+/// true state diverged: the explicit-Euler pole can spin up without bound (docs/spec.md §2.1), and
+/// once the states overflow no estimator stays finite. Every other seed must succeed.
 fn cartpole_scores(
     steps: usize,
     estimator: impl Fn(Arc<dyn Plant>, Belief) -> Box<dyn Estimator>,

@@ -88,15 +88,8 @@ impl Bilqr {
             &mut self.linearisation.curvature,
             self.linearisation.second_order,
         ) {
-            curvature.add_to_q(
-                t,
-                self.problem.plant.as_ref(),
-                self.problem.dynamics.layout(),
-                &v.v_b,
-                &mut q.q_bb,
-                &mut q.q_ab,
-                &mut q.q_aa,
-            );
+            let step = &self.trajectories.nominal.steps[t];
+            curvature.add_to_q(t, self.problem.plant.as_ref(), step, &v.v_b, q);
         }
         crate::ekf::symmetrise(&mut q.q_aa);
     }

@@ -68,22 +68,29 @@ impl VechLayout {
     }
 }
 
-/// The EKF step of one belief transition, kept beside a trajectory so that linearising at its
-/// beliefs reuses the steps its rollout already took.
+/// The data of one node of a belief trajectory: the EKF step of its transition, kept beside the
+/// trajectory so that linearising at its beliefs reuses the steps its rollout already took, and
+/// what [`BeliefDynamics::linearize`] finds there.
 #[derive(Debug, Clone)]
 pub struct BeliefStep {
     ekf: CovarianceStep,
     /// `Σ` of the belief the step started from.
     cov: DMatrix<f64>,
+    /// `z = [μ, a]`: the mean of the belief the step started from and its input.
+    z: DVector<f64>,
+    /// `∂²f_i/∂z²` at `z`, one nz×nz matrix per state, from the last linearisation at this step.
+    dynamics_hessians: Vec<DMatrix<f64>>,
 }
 
 impl BeliefStep {
     /// The buffers of one belief step of `plant`, sized once.
     pub fn new(plant: &dyn Plant) -> Self {
-        let n = plant.spec().dims.n();
+        let d = plant.spec().dims;
         Self {
             ekf: CovarianceStep::new(plant),
-            cov: DMatrix::zeros(n, n),
+            cov: DMatrix::zeros(d.n(), d.n()),
+            z: DVector::zeros(d.nz()),
+            dynamics_hessians: vec![DMatrix::zeros(d.nz(), d.nz()); d.nx],
         }
     }
 
@@ -95,6 +102,17 @@ impl BeliefStep {
     /// `Σ` of the belief the step started from.
     pub(super) fn cov(&self) -> &DMatrix<f64> {
         &self.cov
+    }
+
+    /// `z = [μ, a]`, the mean and input the step started from.
+    pub(super) fn z(&self) -> &DVector<f64> {
+        &self.z
+    }
+
+    /// The Hessians of `f` (one nz×nz matrix per state) at [`Self::z`], once
+    /// [`BeliefDynamics::linearize`] has linearised at this step.
+    pub(super) fn dynamics_hessians(&self) -> &[DMatrix<f64>] {
+        &self.dynamics_hessians
     }
 
     /// `G = (I − K C) A`: at fixed mean and input, the step maps `Σ` to `G Σ Gᵀ` plus a constant.
@@ -109,7 +127,6 @@ pub struct BeliefDynamics {
     nx: usize,
     na: usize,
     layout: VechLayout,
-    dynamics_hessians: Vec<DMatrix<f64>>,
     observation_hessians: Vec<DMatrix<f64>>,
     /// Whether `g` is curved at the predicted mean, so that the mean moves `C`.
     observation_curved: bool,
@@ -137,7 +154,6 @@ impl BeliefDynamics {
             nx: d.nx,
             na: d.na,
             layout: VechLayout::new(n),
-            dynamics_hessians: vec![DMatrix::zeros(d.nz(), d.nz()); d.nx],
             observation_hessians: vec![DMatrix::zeros(d.nx, d.nx); d.ny],
             observation_curved: false,
             g: nn(),
@@ -171,12 +187,6 @@ impl BeliefDynamics {
         self.nx
     }
 
-    /// The Hessians of `f` (one nz×nz matrix per state) at the `(μ, a)` of the last
-    /// [`Self::linearize`].
-    pub(super) fn dynamics_hessians(&self) -> &[DMatrix<f64>] {
-        &self.dynamics_hessians
-    }
-
     /// `next = F(b, a)`, the EKF step kept in `transition`.
     pub fn step(
         &self,
@@ -187,7 +197,9 @@ impl BeliefDynamics {
         next: &mut DVector<f64>,
     ) -> Result<(), EstimatorError> {
         let n = self.n;
-        let BeliefStep { ekf, cov } = transition;
+        let BeliefStep { ekf, cov, z, .. } = transition;
+        z.as_mut_slice()[..n].copy_from_slice(&b.as_slice()[..n]);
+        z.as_mut_slice()[n..].copy_from_slice(a);
         self.layout.unpack(&b.as_slice()[n..], cov);
         ekf.predict_mean(plant, &b.as_slice()[..n], a);
         ekf.predict_cov(cov);
@@ -197,28 +209,21 @@ impl BeliefDynamics {
         Ok(())
     }
 
-    /// `Ã = ∂F/∂b` (nb×nb) and `B̃ = ∂F/∂a` (nb×na) at `(b, a)`, whose step `transition` holds.
+    /// `Ã = ∂F/∂b` (nb×nb) and `B̃ = ∂F/∂a` (nb×na) at the belief and input `transition` stepped
+    /// from; keeps the plant's Hessians there in `transition`.
     pub fn linearize(
         &mut self,
         plant: &dyn Plant,
-        transition: &BeliefStep,
-        b: &DVector<f64>,
-        a: &[f64],
+        transition: &mut BeliefStep,
         a_tilde: &mut DMatrix<f64>,
         b_tilde: &mut DMatrix<f64>,
     ) {
         let (n, nx) = (self.n, self.nx);
-        debug_assert!(
-            self.layout
-                .pairs()
-                .iter()
-                .zip(&b.as_slice()[n..])
-                .all(|(&(i, j), v)| transition.cov[(i, j)] == *v),
-            "linearize at a belief other than the one `transition` stepped from"
-        );
+        let (x, rest) = transition.z.as_slice().split_at(nx);
+        let (theta, a) = rest.split_at(n - nx);
+        plant.dynamics_hessians(x, theta, a, &mut transition.dynamics_hessians);
+        let transition = &*transition;
         let ekf = &transition.ekf;
-        let (x, theta) = b.as_slice()[..n].split_at(nx);
-        plant.dynamics_hessians(x, theta, a, &mut self.dynamics_hessians);
         plant.observation_hessians(
             &ekf.predicted_mean.as_slice()[..nx],
             &mut self.observation_hessians,
@@ -244,12 +249,12 @@ impl BeliefDynamics {
             view(&self.g).transpose(),
         );
         for r in 0..n {
-            self.covariance_derivative(ekf, r);
+            self.covariance_derivative(transition, r);
             self.layout
                 .pack(&self.d_post, &mut a_tilde.column_mut(r).as_mut_slice()[n..]);
         }
         for j in 0..self.na {
-            self.covariance_derivative(ekf, n + j);
+            self.covariance_derivative(transition, n + j);
             self.layout
                 .pack(&self.d_post, &mut b_tilde.column_mut(j).as_mut_slice()[n..]);
         }
@@ -274,13 +279,13 @@ impl BeliefDynamics {
     }
 
     /// `d_post = ∂Σ'/∂z_k` for `z = [μ, a]` (the mean or an input moves `A` and `C`).
-    fn covariance_derivative(&mut self, ekf: &CovarianceStep, k: usize) {
-        let (n, nx) = (self.n, self.nx);
+    fn covariance_derivative(&mut self, transition: &BeliefStep, k: usize) {
+        let (n, nx, ekf) = (self.n, self.nx, &transition.ekf);
         // dA: only the state rows of the joint A depend on z; row i is column k of the symmetric
         // Hessian of f_i.
         let mut moves_a = false;
         let d_a = self.d_a.as_mut_slice();
-        for (i, h) in self.dynamics_hessians.iter().enumerate() {
+        for (i, h) in transition.dynamics_hessians.iter().enumerate() {
             let h_k = &h.as_slice()[k * h.nrows()..k * h.nrows() + n];
             for (j, v) in h_k.iter().enumerate() {
                 d_a[j * n + i] = *v;

@@ -129,7 +129,7 @@ mod tests {
             .step(plant.as_ref(), &mut step, &b, &a, &mut next)
             .unwrap();
         let (mut a_tilde, mut b_tilde) = (DMatrix::zeros(nb, nb), DMatrix::zeros(nb, 2));
-        dynamics.linearize(plant.as_ref(), &step, &b, &a, &mut a_tilde, &mut b_tilde);
+        dynamics.linearize(plant.as_ref(), &mut step, &mut a_tilde, &mut b_tilde);
 
         let rows = CHUNK + 5;
         let source = DMatrix::from_fn(rows, m, |r, p| ((p * 7 + r * 3) % 11) as f64 - 5.0);

@@ -16,8 +16,12 @@
 //! `L A_k`, `L dP_k`, `L dP_k U` and `L (A_k − dP_k U A)`, and the backward pass, with `G = L A`,
 //! forms `tr(M̃ A_k Σ A_lᵀ) = ⟨M (L A_k Σ), L A_l⟩`, `tr(M̃ dP_k U dP_l) = ⟨M (L dP_k U), L dP_l⟩`,
 //! `D_k = (Gᵀ M) L (A_k − dP_k U A)` and `Ĝ = (Gᵀ M) G`: `2 + 3 k` products of n×n matrices for
-//! the `k` entries of `z` that move `A`, written as loops because at these sizes a call to a
-//! blocked product costs more than its arithmetic.
+//! the `k` entries of `z` that move `A`, through `dense::small`, because at these sizes a call
+//! to a blocked product costs more than its arithmetic.
+//!
+//! As in crocoddyl's split of an action model from its data, [`BeliefCurvature`] holds the
+//! sizes and the scratch, [`NodeTerms`] what one node keeps between `prepare` and `add_to_q`,
+//! and the node's [`BeliefStep`] the rest: `z`, `L`, `Σ` and the plant's Hessians there.
 //!
 //! `d²P` also holds `A_kl Σ Aᵀ + A Σ A_klᵀ` with `A_kl = ∂²A/∂z_k∂z_l`, third derivatives of `f`,
 //! which add `2 ⟨M̃ A Σ, A_kl⟩` to `φ_zkzl`: the Hessian in `z` of `⟨W, ∂f/∂s⟩` with
@@ -30,18 +34,15 @@
 use domains::Plant;
 use nalgebra::{Cholesky, DMatrix, DVector, Dyn};
 
+use super::QFunction;
 use super::belief_dynamics::{BeliefStep, VechLayout};
+use crate::dense::small::{
+    add_own_transpose, add_product_nt, frobenius, multiply, multiply_nt, multiply_tn,
+};
 
 /// What one node's contraction needs that does not depend on `V_b`, prepared when the nominal
 /// is linearised; the per-`k` matrices are kept for `k` in `moving` only.
 struct NodeTerms {
-    /// `∂²f_i/∂z²` of each state row (nz×nz), copied from the plant.
-    hessians: Vec<DMatrix<f64>>,
-    /// `z = [μ, a]`, where the plant's third derivatives are taken.
-    z: DVector<f64>,
-    /// `L`, the gain complement, and `Σ`, the belief's covariance.
-    l: DMatrix<f64>,
-    cov: DMatrix<f64>,
     /// The entries `k` of `z` that move `A` (`A_k ≠ 0`); the others add only `v_μ · ∂²f̄`.
     moving: Vec<usize>,
     /// `L A_k`.
@@ -62,11 +63,9 @@ struct NodeTerms {
     ready: bool,
 }
 
-/// The terms of every node of a horizon and the contraction's scratch, sized once.
-pub(super) struct BeliefCurvature {
-    nodes: Vec<NodeTerms>,
+/// The scratch of `prepare` and `add_to_q`, shared by the nodes.
+struct Scratch {
     n: usize,
-    na: usize,
     /// `S = C P Cᵀ + V`, factorised in place.
     innovation: Option<Cholesky<f64, Dyn>>,
     /// `C P`, then `S⁻¹ C`.
@@ -90,6 +89,13 @@ pub(super) struct BeliefCurvature {
     /// The state rows of `W = 2 M̃ A Σ` (nx×n), and the Hessian of `⟨W, ∂f/∂s⟩` (nz×nz).
     weights: DMatrix<f64>,
     third: DMatrix<f64>,
+}
+
+/// The terms of every node of a horizon and the contraction's scratch, sized once.
+pub(super) struct BeliefCurvature {
+    nodes: Vec<NodeTerms>,
+    scratch: Scratch,
+    layout: VechLayout,
     /// Whether the plant gives third derivatives; false after it first says it has none.
     third_derivatives: bool,
 }
@@ -100,10 +106,6 @@ impl BeliefCurvature {
         let nn = || DMatrix::zeros(n, n);
         let per_k = || vec![nn(); nz];
         let node = || NodeTerms {
-            hessians: vec![DMatrix::zeros(nz, nz); nx],
-            z: DVector::zeros(nz),
-            l: nn(),
-            cov: nn(),
             moving: Vec::with_capacity(nz),
             la_k: per_k(),
             la_sigma_k: per_k(),
@@ -116,45 +118,123 @@ impl BeliefCurvature {
         };
         Self {
             nodes: (0..horizon).map(|_| node()).collect(),
-            n,
-            na,
-            innovation: Some(Cholesky::pack_dirty(DMatrix::zeros(ny, ny))),
-            ny_n: DMatrix::zeros(ny, n),
-            u: nn(),
-            a_k: nn(),
-            x: nn(),
-            y: nn(),
-            m: nn(),
-            gt_m: nn(),
-            w_k: per_k(),
-            r_k: per_k(),
-            phi_zz: DMatrix::zeros(nz, nz),
-            weights: DMatrix::zeros(nx, n),
-            third: DMatrix::zeros(nz, nz),
+            scratch: Scratch {
+                n,
+                innovation: Some(Cholesky::pack_dirty(DMatrix::zeros(ny, ny))),
+                ny_n: DMatrix::zeros(ny, n),
+                u: nn(),
+                a_k: nn(),
+                x: nn(),
+                y: nn(),
+                m: nn(),
+                gt_m: nn(),
+                w_k: per_k(),
+                r_k: per_k(),
+                phi_zz: DMatrix::zeros(nz, nz),
+                weights: DMatrix::zeros(nx, n),
+                third: DMatrix::zeros(nz, nz),
+            },
+            layout: VechLayout::new(n),
             third_derivatives: true,
         }
     }
 
-    /// Prepares node `t` from its belief step, its mean `μ` and input `a`, and the plant's
-    /// Hessians `∂²f_i/∂z²` there. A node whose `S` does not factorise (only rounding could do
-    /// that after a successful step) keeps the Gauss–Newton model.
-    pub(super) fn prepare(
+    /// Prepares node `t` from its linearised belief step (which holds `z`, `L`, `Σ` and the
+    /// plant's Hessians there). A node whose `S` does not factorise (only rounding could do that
+    /// after a successful step) keeps the Gauss–Newton model.
+    pub(super) fn prepare(&mut self, t: usize, step: &BeliefStep) {
+        let (node, scratch) = (&mut self.nodes[t], &mut self.scratch);
+        node.ready = scratch.observation_information(step);
+        if !node.ready {
+            return;
+        }
+        node.prepare_covariance_maps(step, scratch);
+        node.find_moving_entries(step, scratch.n);
+        for position in 0..node.moving.len() {
+            node.prepare_moving_entry(node.moving[position], step, scratch);
+        }
+    }
+
+    /// Adds node `t`'s `φ_bb` to the upper triangle of `q.q_bb`, `φ_ab` to `q.q_ab` and `φ_aa`
+    /// to `q.q_aa`, contracted with `v_b` (the next node's `V_b`); nothing if the node is not
+    /// ready. `plant` gives the third derivatives of `f` at the node's `z`, if it has them.
+    pub(super) fn add_to_q(
         &mut self,
         t: usize,
+        plant: &dyn Plant,
         step: &BeliefStep,
-        mean: &[f64],
-        action: &[f64],
-        hessians: &[DMatrix<f64>],
+        v_b: &DVector<f64>,
+        q: &mut QFunction,
     ) {
-        let n = self.n;
-        let (ekf, cov) = (step.ekf(), step.cov());
-        let (a, l) = (&ekf.a, &ekf.gain_complement);
-        let node = &mut self.nodes[t];
-        node.ready = false;
-        node.z.as_mut_slice()[..n].copy_from_slice(&mean[..n]);
-        node.z.as_mut_slice()[n..].copy_from_slice(action);
-        node.l.copy_from(l);
-        node.cov.copy_from(cov);
+        let (node, scratch) = (&self.nodes[t], &mut self.scratch);
+        if !node.ready {
+            return;
+        }
+        scratch.contract_with_covariance_gradient(node, &self.layout, v_b);
+        scratch.mean_and_covariance_curvature(node, step, v_b);
+        if self.third_derivatives {
+            self.third_derivatives = scratch.add_third_derivatives(plant, step);
+        }
+        scratch.add_phi_zz(q);
+        scratch.add_phi_z_sigma(node, &self.layout, q);
+        scratch.add_phi_sigma_sigma(node, &self.layout, q);
+    }
+}
+
+impl NodeTerms {
+    /// `Ŭ = Aᵀ U A` and `G = L A`, with `U` in `scratch`.
+    fn prepare_covariance_maps(&mut self, step: &BeliefStep, scratch: &mut Scratch) {
+        let (a, l) = (&step.ekf().a, &step.ekf().gain_complement);
+        multiply(&mut scratch.x, &scratch.u, a);
+        multiply_tn(&mut self.u_hat, a, &scratch.x);
+        multiply(&mut self.g, l, a);
+    }
+
+    /// The entries `k` of `z = [μ, a]` whose column of some state row's Hessian is not zero.
+    fn find_moving_entries(&mut self, step: &BeliefStep, n: usize) {
+        let hessians = step.dynamics_hessians();
+        self.moving.clear();
+        for k in 0..hessians.first().map_or(0, |h| h.ncols()) {
+            let moves_a = hessians
+                .iter()
+                .any(|h| hessian_column(h, k, n).iter().any(|v| *v != 0.0));
+            if moves_a {
+                self.moving.push(k);
+            }
+        }
+    }
+
+    /// `L A_k`, `L A_k Σ`, `L dP_k`, `L dP_k U` and `L (A_k − dP_k U A)` of one entry `k` that
+    /// moves `A`.
+    fn prepare_moving_entry(&mut self, k: usize, step: &BeliefStep, scratch: &mut Scratch) {
+        let n = scratch.n;
+        let (a, l, cov) = (&step.ekf().a, &step.ekf().gain_complement, step.cov());
+        // Row i of A_k is column k of f_i's Hessian, over the joint state.
+        let a_k = scratch.a_k.as_mut_slice();
+        for (i, h) in step.dynamics_hessians().iter().enumerate() {
+            for (j, v) in hessian_column(h, k, n).iter().enumerate() {
+                a_k[j * n + i] = *v;
+            }
+        }
+        multiply(&mut self.la_k[k], l, &scratch.a_k);
+        multiply(&mut self.la_sigma_k[k], &self.la_k[k], cov);
+        // dP_k = X + Xᵀ with X = A_k Σ Aᵀ.
+        multiply(&mut scratch.x, &scratch.a_k, cov);
+        multiply_nt(&mut scratch.y, &scratch.x, a);
+        add_own_transpose(&mut scratch.y);
+        multiply(&mut self.l_dp_k[k], l, &scratch.y);
+        multiply(&mut self.l_dp_u_k[k], &self.l_dp_k[k], &scratch.u);
+        multiply(&mut scratch.x, &self.l_dp_u_k[k], a);
+        self.l_e_k[k].copy_from(&self.la_k[k]);
+        self.l_e_k[k] -= &scratch.x;
+    }
+}
+
+impl Scratch {
+    /// `U = Cᵀ S⁻¹ C` with `S = C Σp Cᵀ + V`, the information one observation adds; false if
+    /// `S` does not factorise.
+    fn observation_information(&mut self, step: &BeliefStep) -> bool {
+        let ekf = step.ekf();
         let mut s = self
             .innovation
             .take()
@@ -162,88 +242,28 @@ impl BeliefCurvature {
             .unpack_dirty();
         s.copy_from(&ekf.v);
         multiply(&mut self.ny_n, &ekf.c, &ekf.predicted_cov);
-        for j in 0..s.ncols() {
-            for i in 0..s.nrows() {
-                s[(i, j)] += (0..n)
-                    .map(|p| self.ny_n[(i, p)] * ekf.c[(j, p)])
-                    .sum::<f64>();
-            }
-        }
+        add_product_nt(&mut s, &self.ny_n, &ekf.c);
         let Some(chol) = Cholesky::new(s) else {
             let ny = ekf.v.nrows();
             self.innovation = Some(Cholesky::pack_dirty(DMatrix::zeros(ny, ny)));
-            return;
+            return false;
         };
         self.ny_n.copy_from(&ekf.c);
         chol.solve_mut(&mut self.ny_n);
         self.innovation = Some(chol);
         multiply_tn(&mut self.u, &ekf.c, &self.ny_n);
-        multiply(&mut self.x, &self.u, a);
-        multiply_tn(&mut node.u_hat, a, &self.x);
-        multiply(&mut node.g, l, a);
-
-        for (copy, h) in node.hessians.iter_mut().zip(hessians) {
-            copy.copy_from(h);
-        }
-        node.moving.clear();
-        for k in 0..n + self.na {
-            let moves_a = node
-                .hessians
-                .iter()
-                .any(|h| hessian_column(h, k, n).iter().any(|v| *v != 0.0));
-            if !moves_a {
-                continue;
-            }
-            node.moving.push(k);
-            // Row i of A_k is column k of f_i's Hessian, over the joint state.
-            let a_k = self.a_k.as_mut_slice();
-            for (i, h) in node.hessians.iter().enumerate() {
-                for (j, v) in hessian_column(h, k, n).iter().enumerate() {
-                    a_k[j * n + i] = *v;
-                }
-            }
-            multiply(&mut node.la_k[k], l, &self.a_k);
-            multiply(&mut node.la_sigma_k[k], &node.la_k[k], cov);
-            // dP_k = X + Xᵀ with X = A_k Σ Aᵀ.
-            multiply(&mut self.x, &self.a_k, cov);
-            multiply_nt(&mut self.y, &self.x, a);
-            for j in 0..n {
-                for i in 0..j {
-                    let sum = self.y[(i, j)] + self.y[(j, i)];
-                    self.y[(i, j)] = sum;
-                    self.y[(j, i)] = sum;
-                }
-                self.y[(j, j)] *= 2.0;
-            }
-            multiply(&mut node.l_dp_k[k], l, &self.y);
-            multiply(&mut node.l_dp_u_k[k], &node.l_dp_k[k], &self.u);
-            multiply(&mut self.x, &node.l_dp_u_k[k], a);
-            node.l_e_k[k].copy_from(&node.la_k[k]);
-            node.l_e_k[k] -= &self.x;
-        }
-        node.ready = true;
+        true
     }
 
-    /// Adds node `t`'s `φ_bb` to the upper triangle of `q_bb`, `φ_ab` to `q_ab` and `φ_aa` to
-    /// `q_aa`, contracted with `v_b` (the next node's `V_b`); nothing if the node is not ready.
-    /// `plant` gives the third derivatives of `f` at the node, if it has them.
-    #[allow(clippy::too_many_arguments)]
-    pub(super) fn add_to_q(
+    /// `M` from the covariance part of `v_b`, `Gᵀ M`, and for each moving `k` the products
+    /// `M (L A_k Σ)` and `M (L dP_k U)`.
+    fn contract_with_covariance_gradient(
         &mut self,
-        t: usize,
-        plant: &dyn Plant,
+        node: &NodeTerms,
         layout: &VechLayout,
         v_b: &DVector<f64>,
-        q_bb: &mut DMatrix<f64>,
-        q_ab: &mut DMatrix<f64>,
-        q_aa: &mut DMatrix<f64>,
     ) {
-        let (n, na) = (self.n, self.na);
-        let node = &self.nodes[t];
-        if !node.ready {
-            return;
-        }
-        for (&(i, j), v) in layout.pairs().iter().zip(&v_b.as_slice()[n..]) {
+        for (&(i, j), v) in layout.pairs().iter().zip(&v_b.as_slice()[self.n..]) {
             let v = if i == j { *v } else { 0.5 * v };
             self.m[(i, j)] = v;
             self.m[(j, i)] = v;
@@ -253,14 +273,22 @@ impl BeliefCurvature {
             multiply(&mut self.w_k[k], &self.m, &node.la_sigma_k[k]);
             multiply(&mut self.r_k[k], &self.m, &node.l_dp_u_k[k]);
         }
+    }
 
-        // φ_zz: the mean's curvature everywhere, the covariance's where both entries move A.
-        let nz = n + na;
-        let v_mean = &v_b.as_slice()[..node.hessians.len()];
+    /// `φ_zz`: the mean's curvature `v_μ · ∂²f̄` everywhere, and where both entries move `A`
+    /// the covariance's `2 tr(M̃ A_k Σ A_lᵀ) − 2 tr(M̃ dP_k U dP_l)`.
+    fn mean_and_covariance_curvature(
+        &mut self,
+        node: &NodeTerms,
+        step: &BeliefStep,
+        v_b: &DVector<f64>,
+    ) {
+        let hessians = step.dynamics_hessians();
+        let nz = self.phi_zz.nrows();
+        let v_mean = &v_b.as_slice()[..hessians.len()];
         for l in 0..nz {
             for k in l..nz {
-                self.phi_zz[(k, l)] = node
-                    .hessians
+                self.phi_zz[(k, l)] = hessians
                     .iter()
                     .zip(v_mean)
                     .map(|(h, v)| v * h[(k, l)])
@@ -273,46 +301,62 @@ impl BeliefCurvature {
                     - 2.0 * frobenius(&self.r_k[k], &node.l_dp_k[l]);
             }
         }
-        if self.third_derivatives {
-            // W = 2 M̃ A Σ = 2 Lᵀ (Gᵀ M)ᵀ Σ, its state rows.
-            multiply(&mut self.x, &self.gt_m, &node.l);
-            multiply_tn(&mut self.y, &self.x, &node.cov);
-            let nx = self.weights.nrows();
-            for j in 0..n {
-                for i in 0..nx {
-                    self.weights[(i, j)] = 2.0 * self.y[(i, j)];
-                }
-            }
-            let (x, rest) = node.z.as_slice().split_at(nx);
-            let (theta, a) = rest.split_at(n - nx);
-            match plant.weighted_jacobian_hessian(x, theta, a, &self.weights, &mut self.third) {
-                Ok(()) => {
-                    for l in 0..nz {
-                        for k in l..nz {
-                            self.phi_zz[(k, l)] += self.third[(k, l)];
-                        }
-                    }
-                }
-                Err(_) => self.third_derivatives = false,
+    }
+
+    /// `φ_zz += 2 ⟨M̃ A Σ, A_kl⟩`, the Hessian in `z` of `⟨W, ∂f/∂s⟩` with
+    /// `W = 2 M̃ A Σ = 2 Lᵀ (Gᵀ M)ᵀ Σ` (its state rows), from the plant; false if the plant has
+    /// no third derivatives.
+    fn add_third_derivatives(&mut self, plant: &dyn Plant, step: &BeliefStep) -> bool {
+        let n = self.n;
+        multiply(&mut self.x, &self.gt_m, &step.ekf().gain_complement);
+        multiply_tn(&mut self.y, &self.x, step.cov());
+        let nx = self.weights.nrows();
+        for j in 0..n {
+            for i in 0..nx {
+                self.weights[(i, j)] = 2.0 * self.y[(i, j)];
             }
         }
+        let (x, rest) = step.z().as_slice().split_at(nx);
+        let (theta, a) = rest.split_at(n - nx);
+        if plant
+            .weighted_jacobian_hessian(x, theta, a, &self.weights, &mut self.third)
+            .is_err()
+        {
+            return false;
+        }
+        let nz = self.phi_zz.nrows();
+        for l in 0..nz {
+            for k in l..nz {
+                self.phi_zz[(k, l)] += self.third[(k, l)];
+            }
+        }
+        true
+    }
+
+    /// `φ_zz`'s lower triangle into the upper triangle of `Q_bb`, into `Q_ab` and into `Q_aa`.
+    fn add_phi_zz(&self, q: &mut QFunction) {
+        let (n, nz) = (self.n, self.phi_zz.nrows());
         for l in 0..nz {
             for k in l..nz {
                 let value = self.phi_zz[(k, l)];
                 if k < n {
-                    q_bb[(l, k)] += value;
+                    q.q_bb[(l, k)] += value;
                 } else if l < n {
-                    q_ab[(k - n, l)] += value;
+                    q.q_ab[(k - n, l)] += value;
                 } else {
-                    q_aa[(k - n, l - n)] += value;
+                    q.q_aa[(k - n, l - n)] += value;
                     if k != l {
-                        q_aa[(l - n, k - n)] += value;
+                        q.q_aa[(l - n, k - n)] += value;
                     }
                 }
             }
         }
+    }
 
-        // φ_zΣ: 2 tr(D_k E) with D_k = (Gᵀ M) L (A_k − dP_k U A).
+    /// `φ_zΣ = 2 tr(D_k E)` with `D_k = (Gᵀ M) L (A_k − dP_k U A)`, into `Q_bb`'s and `Q_ab`'s
+    /// covariance columns.
+    fn add_phi_z_sigma(&mut self, node: &NodeTerms, layout: &VechLayout, q: &mut QFunction) {
+        let n = self.n;
         for &k in &node.moving {
             multiply(&mut self.x, &self.gt_m, &node.l_e_k[k]);
             let d = self.x.as_slice();
@@ -323,20 +367,23 @@ impl BeliefCurvature {
                     2.0 * (d[j * n + i] + d[i * n + j])
                 };
                 if k < n {
-                    q_bb[(k, n + p)] += value;
+                    q.q_bb[(k, n + p)] += value;
                 } else {
-                    q_ab[(k - n, n + p)] += value;
+                    q.q_ab[(k - n, n + p)] += value;
                 }
             }
         }
+    }
 
-        // φ_ΣΣ = −2 tr(Ĝ E Ŭ E') over pairs of vech entries, upper triangle, Ĝ = (Gᵀ M) G.
+    /// `φ_ΣΣ = −2 tr(Ĝ E Ŭ E')` over pairs of vech entries, upper triangle, `Ĝ = (Gᵀ M) G`.
+    fn add_phi_sigma_sigma(&mut self, node: &NodeTerms, layout: &VechLayout, q: &mut QFunction) {
+        let n = self.n;
         multiply(&mut self.y, &self.gt_m, &node.g);
         let (g, u) = (self.y.as_slice(), node.u_hat.as_slice());
         let at = |m: &[f64], i: usize, j: usize| m[j * n + i];
         let pairs = layout.pairs();
-        let nb = q_bb.nrows();
-        let q = q_bb.as_mut_slice();
+        let nb = q.q_bb.nrows();
+        let q = q.q_bb.as_mut_slice();
         for (column, &(r, s)) in pairs.iter().enumerate() {
             let out = &mut q[(n + column) * nb + n..(n + column) * nb + n + column + 1];
             for (value, &(p, q)) in out.iter_mut().zip(pairs) {
@@ -363,120 +410,6 @@ fn hessian_column(h: &DMatrix<f64>, k: usize, n: usize) -> &[f64] {
     &h.as_slice()[k * h.nrows()..k * h.nrows() + n]
 }
 
-/// `⟨X, Y⟩ = Σ_ij X_ij Y_ij`.
-fn frobenius(x: &DMatrix<f64>, y: &DMatrix<f64>) -> f64 {
-    x.as_slice()
-        .iter()
-        .zip(y.as_slice())
-        .map(|(a, b)| a * b)
-        .sum()
-}
-
-/// `out = a b`.
-fn multiply(out: &mut DMatrix<f64>, a: &DMatrix<f64>, b: &DMatrix<f64>) {
-    debug_assert_eq!(
-        (a.ncols(), out.shape()),
-        (b.nrows(), (a.nrows(), b.ncols()))
-    );
-    product(out, a, b, false, false);
-}
-
-/// `out = aᵀ b`.
-fn multiply_tn(out: &mut DMatrix<f64>, a: &DMatrix<f64>, b: &DMatrix<f64>) {
-    debug_assert_eq!(
-        (a.nrows(), out.shape()),
-        (b.nrows(), (a.ncols(), b.ncols()))
-    );
-    product(out, a, b, true, false);
-}
-
-/// `out = a bᵀ`.
-fn multiply_nt(out: &mut DMatrix<f64>, a: &DMatrix<f64>, b: &DMatrix<f64>) {
-    debug_assert_eq!(
-        (a.ncols(), out.shape()),
-        (b.ncols(), (a.nrows(), b.nrows()))
-    );
-    product(out, a, b, false, true);
-}
-
-/// `out = op(a) op(b)`, through a kernel of fixed size when all three are square of size 12 or
-/// less: at the joint sizes of the plants (5, 12) a loop of unknown length costs several times
-/// its arithmetic.
-fn product(out: &mut DMatrix<f64>, a: &DMatrix<f64>, b: &DMatrix<f64>, ta: bool, tb: bool) {
-    let (rows, cols) = out.shape();
-    let square = [a.shape(), b.shape()] == [(rows, rows); 2] && rows == cols;
-    let (o, a, b) = (out.as_mut_slice(), a.as_slice(), b.as_slice());
-    macro_rules! fixed {
-        ($($size:literal)*) => {
-            match rows {
-                $($size if square => return square_product::<$size>(o, a, b, ta, tb),)*
-                _ => {}
-            }
-        };
-    }
-    fixed!(1 2 3 4 5 6 7 8 9 10 11 12);
-    let inner = a.len() / rows.max(1);
-    for (j, column) in o.chunks_exact_mut(rows.max(1)).take(cols).enumerate() {
-        column.fill(0.0);
-        for p in 0..inner {
-            let b_pj = if tb {
-                b[p * cols + j]
-            } else {
-                b[j * inner + p]
-            };
-            if ta {
-                for (i, c) in column.iter_mut().enumerate() {
-                    *c += a[i * inner + p] * b_pj;
-                }
-            } else {
-                for (c, a_ip) in column.iter_mut().zip(&a[p * rows..(p + 1) * rows]) {
-                    *c += a_ip * b_pj;
-                }
-            }
-        }
-    }
-}
-
-/// `out = op(a) op(b)` for N×N column-major matrices.
-fn square_product<const N: usize>(out: &mut [f64], a: &[f64], b: &[f64], ta: bool, tb: bool) {
-    let (a, _) = a.as_chunks::<N>();
-    let (b, _) = b.as_chunks::<N>();
-    let (out, _) = out.as_chunks_mut::<N>();
-    match (ta, tb) {
-        (false, false) => {
-            for (o, b_j) in out.iter_mut().zip(b) {
-                let mut column = [0.0; N];
-                for (a_p, b_pj) in a.iter().zip(b_j) {
-                    for (c, a_ip) in column.iter_mut().zip(a_p) {
-                        *c += a_ip * b_pj;
-                    }
-                }
-                *o = column;
-            }
-        }
-        (true, false) => {
-            for (o, b_j) in out.iter_mut().zip(b) {
-                for (c, a_i) in o.iter_mut().zip(a) {
-                    *c = a_i.iter().zip(b_j).map(|(x, y)| x * y).sum();
-                }
-            }
-        }
-        (false, true) => {
-            for (j, o) in out.iter_mut().enumerate() {
-                let mut column = [0.0; N];
-                for (a_p, b_p) in a.iter().zip(b) {
-                    let b_jp = b_p[j];
-                    for (c, a_ip) in column.iter_mut().zip(a_p) {
-                        *c += a_ip * b_jp;
-                    }
-                }
-                *o = column;
-            }
-        }
-        (true, true) => unreachable!("no product of two transposes is formed"),
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use domains::{BilinearPlant, Domain, Observability, Plant, build_plant};
@@ -499,7 +432,7 @@ mod tests {
         let (mut step, mut next) = (BeliefStep::new(plant), DVector::zeros(nb));
         dynamics.step(plant, &mut step, b, a, &mut next).unwrap();
         let (mut a_tilde, mut b_tilde) = (DMatrix::zeros(nb, nb), DMatrix::zeros(nb, na));
-        dynamics.linearize(plant, &step, b, a, &mut a_tilde, &mut b_tilde);
+        dynamics.linearize(plant, &mut step, &mut a_tilde, &mut b_tilde);
         let mut g = DVector::zeros(nb + na);
         g.rows_mut(0, nb).copy_from(&(a_tilde.transpose() * v));
         g.rows_mut(nb, na).copy_from(&(b_tilde.transpose() * v));
@@ -528,29 +461,18 @@ mod tests {
         let (mut step, mut next) = (BeliefStep::new(plant), DVector::zeros(nb));
         dynamics.step(plant, &mut step, &b, &a, &mut next).unwrap();
         let (mut a_tilde, mut b_tilde) = (DMatrix::zeros(nb, nb), DMatrix::zeros(nb, na));
-        dynamics.linearize(plant, &step, &b, &a, &mut a_tilde, &mut b_tilde);
+        dynamics.linearize(plant, &mut step, &mut a_tilde, &mut b_tilde);
         let mut curvature = BeliefCurvature::new(n, spec.dims.nx, na, spec.dims.ny, 1);
-        curvature.prepare(
-            0,
-            &step,
-            &b.as_slice()[..n],
-            &a,
-            dynamics.dynamics_hessians(),
-        );
-        let (mut q_bb, mut q_ab, mut q_aa) = (
-            DMatrix::zeros(nb, nb),
-            DMatrix::zeros(na, nb),
-            DMatrix::zeros(na, na),
-        );
-        curvature.add_to_q(
-            0,
-            plant,
-            dynamics.layout(),
-            &v,
-            &mut q_bb,
-            &mut q_ab,
-            &mut q_aa,
-        );
+        curvature.prepare(0, &step);
+        let mut q = QFunction {
+            q_b: DVector::zeros(nb),
+            q_a: DVector::zeros(na),
+            q_bb: DMatrix::zeros(nb, nb),
+            q_ab: DMatrix::zeros(na, nb),
+            q_aa: DMatrix::zeros(na, na),
+        };
+        curvature.add_to_q(0, plant, &step, &v, &mut q);
+        let (q_bb, q_ab, q_aa) = (&q.q_bb, &q.q_ab, &q.q_aa);
         let mut analytic = DMatrix::from_element(nb + na, nb + na, f64::NAN);
         for j in 0..nb {
             for i in 0..=j {
@@ -558,11 +480,11 @@ mod tests {
                 analytic[(j, i)] = q_bb[(i, j)];
             }
         }
-        analytic.view_mut((nb, 0), (na, nb)).copy_from(&q_ab);
+        analytic.view_mut((nb, 0), (na, nb)).copy_from(q_ab);
         analytic
             .view_mut((0, nb), (nb, na))
             .copy_from(&q_ab.transpose());
-        analytic.view_mut((nb, nb), (na, na)).copy_from(&q_aa);
+        analytic.view_mut((nb, nb), (na, na)).copy_from(q_aa);
 
         let h = 1e-5;
         let mut differences = DMatrix::zeros(nb + na, nb + na);
@@ -580,28 +502,6 @@ mod tests {
             differences.set_column(c, &((gp - gm) / (2.0 * h)));
         }
         (analytic, differences)
-    }
-
-    /// Each kernel against nalgebra's product, at fixed sizes and beyond them, square or not.
-    #[test]
-    fn products_match_nalgebra_at_every_size_and_transpose() {
-        let numbered = |rows: usize, cols: usize, seed: usize| {
-            DMatrix::from_fn(rows, cols, |i, j| {
-                ((i * 7 + j * 3 + seed) % 11) as f64 - 5.0
-            })
-        };
-        for (rows, inner, cols) in [(5, 5, 5), (12, 12, 12), (1, 1, 1), (13, 13, 13), (3, 5, 4)] {
-            let (a, b) = (numbered(rows, inner, 1), numbered(inner, cols, 2));
-            let mut out = DMatrix::from_element(rows, cols, f64::NAN);
-            multiply(&mut out, &a, &b);
-            assert_eq!(out, &a * &b, "{rows}×{inner}×{cols}");
-            let at = a.transpose();
-            multiply_tn(&mut out, &at, &b);
-            assert_eq!(out, &a * &b, "ᵀ {rows}×{inner}×{cols}");
-            let bt = b.transpose();
-            multiply_nt(&mut out, &a, &bt);
-            assert_eq!(out, &a * &b, "{rows}×{inner}×{cols} ᵀ");
-        }
     }
 
     /// The blocks of `(b, a) = ([μ, vech Σ], a)`: `(name, first, len)`.

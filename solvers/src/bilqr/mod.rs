@@ -254,9 +254,9 @@ impl Bilqr {
     }
 
     /// Optimises the plan from belief vector `b0`; returns the termination and iterations.
-    pub fn optimise(&mut self, b0: &DVector<f64>) -> Result<(Termination, usize), PlanError> {
+    pub fn optimise(&mut self, b0: &DVector<f64>) -> (Termination, usize) {
         if !self.prepare_nominal(b0) {
-            return Ok((Termination::NonFiniteNominal, 0));
+            return (Termination::NonFiniteNominal, 0);
         }
         self.cost_history.clear();
         self.cost_history.push(self.trajectories.nominal.cost);
@@ -308,7 +308,7 @@ impl Bilqr {
                 }
             }
         };
-        Ok((termination, iterations))
+        (termination, iterations)
     }
 
     /// Under the adaptive model, after Gauss–Newton misjudged a step: the backward pass takes
@@ -392,27 +392,20 @@ impl Bilqr {
             objective,
             ..
         } = &mut self.problem;
-        let (t, model) = (&self.trajectories.nominal, &mut self.linearisation);
+        let (t, model) = (&mut self.trajectories.nominal, &mut self.linearisation);
         let horizon = t.actions.len();
         for step in 0..horizon {
-            let (belief, action) = (&t.beliefs[step], t.actions[step].as_slice());
+            let transition = &mut t.steps[step];
             dynamics.linearize(
                 plant.as_ref(),
-                &t.steps[step],
-                belief,
-                action,
+                transition,
                 &mut model.a_tilde[step],
                 &mut model.b_tilde[step],
             );
+            let (belief, action) = (&t.beliefs[step], t.actions[step].as_slice());
             objective.stage_derivatives(belief, action, &mut model.cost[step]);
             if let (Some(curvature), true) = (&mut model.curvature, model.second_order) {
-                curvature.prepare(
-                    step,
-                    &t.steps[step],
-                    &belief.as_slice()[..dynamics.n()],
-                    action,
-                    dynamics.dynamics_hessians(),
-                );
+                curvature.prepare(step, transition);
             }
         }
         objective.terminal_derivatives(&t.beliefs[horizon], &mut model.cost[horizon]);
@@ -504,7 +497,7 @@ impl Planner for Bilqr {
         _rng: &mut dyn RngCore,
     ) -> Result<Plan, PlanError> {
         let b0 = self.belief_vector(belief);
-        let (termination, iterations) = self.optimise(&b0)?;
+        let (termination, iterations) = self.optimise(&b0);
         self.trajectories.has_warm_start = true;
         let action = self.trajectories.nominal.actions[0].clone();
         if action.iter().any(|v| !v.is_finite()) {

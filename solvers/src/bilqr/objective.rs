@@ -1,5 +1,6 @@
-//! The belief-space cost of BiLQR (SPEC §3, paper eq. for `R_t(b, a)`) as a function of the belief
-//! vector `b = [μ, vech(Σ)]`, with its gradient and a diagonal positive semidefinite Hessian.
+//! The belief-space cost of BiLQR (docs/spec.md §3, paper eq. for `R_t(b, a)`) as a function of the
+//! belief vector `b = [μ, vech(Σ)]`, with its gradient and a diagonal positive semidefinite
+//! Hessian.
 //!
 //! An off-diagonal vech entry stands for two entries of Σ, so its weight counts twice. Trace has
 //! no curvature, and logdet is concave in Σ: iLQR keeps their positive semidefinite part (zero)

@@ -1,6 +1,6 @@
 //! Shared by the solvers' tests: a rollout with the harness's structure (truth from the prior,
-//! separate noise streams per seed), the catalogue's plants, the MIAC costs of SPEC §3, a linear
-//! test plant, and references written independently of `solvers`: the belief dynamics and a
+//! separate noise streams per seed), the catalogue's plants, the MIAC costs of docs/spec.md §3, a
+//! linear test plant, and references written independently of `solvers`: the belief dynamics and a
 //! plan's belief cost in textbook form, and the condensed LQ problem of a linear plant with its
 //! box-constrained minimiser certified by the KKT conditions.
 
@@ -37,7 +37,7 @@ pub struct Outcome {
     pub cost: f64,
     /// Summed over the steps: BiLQR's iterations, MPC's QP solves.
     pub planner_iterations: usize,
-    /// Largest `|x|` of the true states (SPEC §1 counts seeds past 1e6 as diverged).
+    /// Largest `|x|` of the true states (docs/spec.md §1 counts seeds past 1e6 as diverged).
     pub max_abs_state: f64,
     /// The estimator's typed failure, which ends the rollout as it ends a harness seed.
     pub failure: Option<(usize, EstimatorError)>,
@@ -129,7 +129,7 @@ pub fn rollout_observed(
     }
 }
 
-/// The five plants of the catalogue (SPEC §2): each domain with each observability it has.
+/// The five plants of the catalogue (docs/spec.md §2): each domain with each observability it has.
 pub fn catalogue_plants() -> Vec<Arc<dyn Plant>> {
     [Domain::Cartpole, Domain::CartpoleUpright, Domain::Aircraft]
         .into_iter()
@@ -141,7 +141,7 @@ pub fn catalogue_plants() -> Vec<Arc<dyn Plant>> {
         .collect()
 }
 
-/// The MIAC costs of SPEC §3, goal from the plant.
+/// The MIAC costs of docs/spec.md §3, goal from the plant.
 pub fn miac_cost(plant: &dyn Plant) -> Cost {
     let diag = |v: &[f64]| DVector::from_row_slice(v);
     let goal = plant.spec().goal.clone();
@@ -175,7 +175,7 @@ pub fn mean(values: impl IntoIterator<Item = f64>) -> f64 {
     sum / n as f64
 }
 
-/// The mean and its standard error `sd/√n` (SPEC §5).
+/// The mean and its standard error `sd/√n` (docs/spec.md §5).
 pub fn mean_and_standard_error(values: &[f64]) -> (f64, f64) {
     let n = values.len() as f64;
     let m = mean(values.iter().copied());
@@ -245,10 +245,10 @@ pub fn linear_plant(rng: &mut ChaCha8Rng, bound: f64) -> (Arc<LinearPlant>, Line
     (Arc::new(plant), model)
 }
 
-/// One transition of the belief dynamics in textbook form (SPEC §4 "BiLQR"): the mean through
-/// `f̄`, the covariance through the EKF predict and the Joseph update with the
-/// maximum-likelihood observation, from the plant's Jacobians alone and written independently
-/// of `solvers`' buffers.
+/// One transition of the belief dynamics in textbook form (docs/spec.md §4 "BiLQR"): the mean
+/// through `f̄`, the covariance through the EKF predict and the Joseph update with the
+/// maximum-likelihood observation, from the plant's Jacobians alone and written independently of
+/// `solvers`' buffers.
 pub fn reference_belief_step(
     plant: &dyn Plant,
     mean: &DVector<f64>,
@@ -285,9 +285,9 @@ pub fn reference_belief_step(
     (next, posterior)
 }
 
-/// The belief-space cost of `actions` from `belief` (SPEC §3): stage costs on the predicted means
-/// and inputs, the terminal mean cost, and `Cost::uncertainty` of the final covariance as a full
-/// matrix. Infinite where logdet meets a Σθθ that is not positive definite.
+/// The belief-space cost of `actions` from `belief` (docs/spec.md §3): stage costs on the predicted
+/// means and inputs, the terminal mean cost, and `Cost::uncertainty` of the final covariance as a
+/// full matrix. Infinite where logdet meets a Σθθ that is not positive definite.
 pub fn reference_plan_cost(
     plant: &dyn Plant,
     cost: &Cost,
