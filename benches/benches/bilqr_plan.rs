@@ -20,7 +20,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use solvers::{Bilqr, BilqrSettings, Cost, Planner, UncertaintyMeasure};
 
-type TaskCost = fn(&dyn domains::Plant, UncertaintyMeasure) -> Cost;
+type TaskCost = fn(Domain, &dyn domains::Plant, UncertaintyMeasure) -> Cost;
 
 /// SysID in `bilqr_plan_warm`, MIAC in `bilqr_plan_warm_miac`: the MIAC state cost changes how
 /// many iterations a plan takes (the aircraft's, 1.2 → 3.2 per plan), so both are timed.
@@ -56,7 +56,7 @@ fn warm_plans_of_task(c: &mut Criterion, group_name: &str, task_cost: TaskCost) 
     for (domain, observability, name) in cases {
         let plant = plant(domain, observability);
         let beliefs = belief_sequence(&plant, 30);
-        let cost = task_cost(plant.as_ref(), UncertaintyMeasure::Quadratic);
+        let cost = task_cost(domain, plant.as_ref(), UncertaintyMeasure::Quadratic);
         let mut bilqr = Bilqr::new(plant.clone(), cost, BilqrSettings::default());
         let mut rng = ChaCha8Rng::seed_from_u64(0);
         let (mut plans, mut iterations) = (0usize, 0usize);
@@ -94,7 +94,7 @@ fn cold_plans(c: &mut Criterion) {
     ] {
         let plant = plant(domain, Observability::Full);
         let belief = &belief_sequence(&plant, 10)[5];
-        let cost = sysid_cost(plant.as_ref(), UncertaintyMeasure::Quadratic);
+        let cost = sysid_cost(domain, plant.as_ref(), UncertaintyMeasure::Quadratic);
         let mut rng = ChaCha8Rng::seed_from_u64(0);
         group.bench_function(name, |b| {
             b.iter_batched_ref(

@@ -31,7 +31,7 @@ fn mpc_layer(c: &mut Criterion) {
     ] {
         let plant = plant(domain, observability);
         let beliefs = belief_sequence(&plant, 30);
-        let cost = miac_cost(plant.as_ref(), UncertaintyMeasure::Quadratic);
+        let cost = miac_cost(domain, plant.as_ref(), UncertaintyMeasure::Quadratic);
         let mut mpc = Mpc::new(plant.clone(), cost, MpcSettings::default());
         let mut rng = ChaCha8Rng::seed_from_u64(0);
         let (mut plans, mut solves, mut step) = (0usize, 0usize, 0usize);

@@ -6,7 +6,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
-use domains::{BilinearPlant, Plant};
+use domains::{BilinearPlant, Domain, Plant};
 use miac_benches::{sizes, sysid_cost};
 use solvers::{Belief, Bilqr, BilqrSettings, UncertaintyMeasure};
 
@@ -16,7 +16,12 @@ const PARAMETERS: [usize; 6] = [4, 8, 16, 24, 32, 40];
 fn one_iteration_planner(ntheta: usize) -> (Bilqr, nalgebra::DVector<f64>, usize) {
     let plant: Arc<dyn Plant> = Arc::new(BilinearPlant::synthetic(4, 2, ntheta, 7));
     let spec = plant.spec().clone();
-    let cost = sysid_cost(plant.as_ref(), UncertaintyMeasure::Quadratic);
+    // The aircraft's SysID weights: two inputs, as the synthetic plant has.
+    let cost = sysid_cost(
+        Domain::Aircraft,
+        plant.as_ref(),
+        UncertaintyMeasure::Quadratic,
+    );
     let settings = BilqrSettings {
         max_iterations: 1,
         ..BilqrSettings::default()

@@ -24,7 +24,7 @@ fn main() {
         Some("logdet") => UncertaintyMeasure::Logdet,
         _ => UncertaintyMeasure::Quadratic,
     };
-    let cost = sysid_cost(plant.as_ref(), measure);
+    let cost = sysid_cost(domain, plant.as_ref(), measure);
     let mut bilqr = Bilqr::new(plant.clone(), cost, BilqrSettings::default());
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let iterations: usize = beliefs

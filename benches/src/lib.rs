@@ -24,51 +24,19 @@ pub fn plant(domain: Domain, observability: Observability) -> Arc<dyn Plant> {
     Arc::from(build_plant(domain, observability).expect("a catalogued plant"))
 }
 
-/// docs/spec.md §3 SysID cost of a plant.
-pub fn sysid_cost(plant: &dyn Plant, measure: UncertaintyMeasure) -> Cost {
-    let spec = plant.spec();
-    let (nx, na) = (spec.dims.nx, spec.dims.na);
-    let weight = if spec.name.starts_with("cartpole") {
-        1e-4
-    } else {
-        1e-5
-    };
+/// docs/spec.md §3 SysID cost of a plant of `domain`, under `measure`.
+pub fn sysid_cost(domain: Domain, plant: &dyn Plant, measure: UncertaintyMeasure) -> Cost {
     Cost {
-        goal: spec.goal.clone(),
-        state_weight: DVector::zeros(nx),
-        input_weight: DVector::from_element(na, weight),
-        terminal_weight: DVector::zeros(nx),
         measure,
-        lambda_theta: 1.0,
-        lambda_rest: weight,
+        ..Cost::sysid(domain, plant.spec().goal.clone())
     }
 }
 
-/// docs/spec.md §3 MIAC cost of a plant (the cart-pole row also serves cartpole-upright).
-pub fn miac_cost(plant: &dyn Plant, measure: UncertaintyMeasure) -> Cost {
-    let spec = plant.spec();
-    let diagonal = |v: &[f64]| DVector::from_column_slice(v);
-    let base = Cost {
+/// docs/spec.md §3 MIAC cost of a plant of `domain`, under `measure`.
+pub fn miac_cost(domain: Domain, plant: &dyn Plant, measure: UncertaintyMeasure) -> Cost {
+    Cost {
         measure,
-        goal: spec.goal.clone(),
-        ..sysid_cost(plant, measure)
-    };
-    if spec.name.starts_with("cartpole") {
-        Cost {
-            state_weight: diagonal(&[1e-10, 0.1, 1e-10, 0.1]),
-            input_weight: diagonal(&[0.05]),
-            terminal_weight: diagonal(&[1e-4, 0.1, 1e-4, 0.1]),
-            ..base
-        }
-    } else {
-        Cost {
-            state_weight: diagonal(&[10.0, 50.0, 100.0, 10.0]),
-            input_weight: diagonal(&[1.0, 10.0]),
-            terminal_weight: diagonal(&[10.0, 50.0, 100.0, 10.0]),
-            lambda_theta: 10.0,
-            lambda_rest: 0.1,
-            ..base
-        }
+        ..Cost::miac(domain, plant.spec().goal.clone())
     }
 }
 

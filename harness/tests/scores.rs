@@ -1,12 +1,16 @@
 //! The scores of docs/spec.md §5 recomputed from a rollout's states and actions by formulas of
-//! their own, with the weights, goal and success tests written out here rather than read from the
-//! harness: `log p(θ̂)` by an LU decomposition (the harness uses Cholesky), the MIAC cost over the
+//! their own, with the goal and success tests written out here and the weights of docs/spec.md
+//! §3's table (`Cost::miac`, which the shipped cells are checked against) rather than read from
+//! the harness: `log p(θ̂)` by an LU decomposition (the harness uses Cholesky), the MIAC cost over the
 //! true state each action was applied in, and success over the state each step ends in.
 
 use std::f64::consts::PI;
 
+use harness::domains::Domain;
+use harness::paper::load_cells;
 use harness::score::score_rollout;
-use harness::{Experiment, NoObserver, Registry, Rollout, Seed, SeedOutcome, rollout};
+use harness::solvers::Cost;
+use harness::{Experiment, NoObserver, Registry, Rollout, Seed, SeedOutcome, Task, rollout};
 use nalgebra::{DMatrix, DVector};
 
 /// Relative agreement asked of every recomputed score.
@@ -14,16 +18,14 @@ const AGREEMENT: f64 = 1e-12;
 
 struct MiacCell {
     file: &'static str,
-    q: &'static [f64],
-    r: &'static [f64],
+    domain: Domain,
     goal: &'static [f64],
     success: fn(&[f64]) -> bool,
 }
 
 const UPRIGHT: MiacCell = MiacCell {
     file: "table2/cartpole-upright-full.toml",
-    q: &[1e-10, 0.1, 1e-10, 0.1],
-    r: &[0.05],
+    domain: Domain::CartpoleUpright,
     goal: &[0.0, PI, 0.0, 0.0],
     success: |x| {
         let error = (x[1] - PI).rem_euclid(2.0 * PI);
@@ -34,8 +36,7 @@ const UPRIGHT: MiacCell = MiacCell {
 
 const AIRCRAFT: MiacCell = MiacCell {
     file: "table2/aircraft-full.toml",
-    q: &[10.0, 50.0, 100.0, 10.0],
-    r: &[1.0, 10.0],
+    domain: Domain::Aircraft,
     goal: &[100.0, 0.0, 0.0, 0.0],
     success: |x| x[2] >= 0.0 && x[2] <= 30f64.to_radians() && x[1] >= 0.0,
 };
@@ -92,6 +93,11 @@ fn assert_agrees(what: &str, got: f64, expected: f64) {
 fn check(cell: &MiacCell) -> Vec<usize> {
     let (experiment, done) = rollouts(cell, 12);
     let nx = cell.goal.len();
+    let weights = Cost::miac(cell.domain, DVector::from_column_slice(cell.goal));
+    let (q, input_weight) = (
+        weights.state_weight.as_slice(),
+        weights.input_weight.as_slice(),
+    );
     let mut checked = 0;
     let mut successes_seen = Vec::new();
     for r in &done {
@@ -136,9 +142,9 @@ fn check(cell: &MiacCell) -> Vec<usize> {
             .iter()
             .zip(applied_in)
             .map(|(step, x)| {
-                let zero = vec![0.0; cell.r.len()];
-                quadratic(cell.q, x.as_slice(), cell.goal)
-                    + quadratic(cell.r, step.action.as_slice(), &zero)
+                let zero = vec![0.0; input_weight.len()];
+                quadratic(q, x.as_slice(), cell.goal)
+                    + quadratic(input_weight, step.action.as_slice(), &zero)
             })
             .collect();
         let cost = stage_costs.iter().sum::<f64>() / stage_costs.len() as f64;
@@ -172,4 +178,25 @@ fn upright_cartpole_scores_match_an_independent_recomputation() {
 #[test]
 fn aircraft_scores_match_an_independent_recomputation() {
     check(&AIRCRAFT);
+}
+
+/// The shipped files of the paper's cells write out docs/spec.md §3's table, which the tests and
+/// benchmarks take from `Cost::sysid` and `Cost::miac`: the two must agree.
+#[test]
+fn shipped_cells_write_the_costs_of_the_spec_table() {
+    let registry = Registry::builtin();
+    let experiments = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments");
+    for (_, experiment) in load_cells(&experiments, &registry, None).unwrap() {
+        let domain = Domain::all()
+            .find(|d| d.name() == experiment.domain)
+            .unwrap();
+        let cell = &experiment.cell;
+        let goal = cell.plant.spec().goal.clone();
+        let table = match cell.task {
+            Task::Sysid => Cost::sysid(domain, goal),
+            Task::Miac => Cost::miac(domain, goal),
+        };
+        let measure = cell.cost.measure;
+        assert_eq!(cell.cost, Cost { measure, ..table }, "{}", experiment.name);
+    }
 }

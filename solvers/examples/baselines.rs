@@ -10,12 +10,12 @@ use std::collections::BTreeMap;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use common::{Outcome, miac_cost, rollout};
+use common::{Outcome, rollout};
 use domains::{Domain, Observability, Plant, build_plant};
 use rand::RngCore;
 use solvers::{
-    Belief, Ekf, Estimator, Mpc, MpcSettings, Plan, PlanError, Planner, RandomPlanner, Regression,
-    Termination,
+    Belief, Cost, Ekf, Estimator, Mpc, MpcSettings, Plan, PlanError, Planner, RandomPlanner,
+    Regression, Termination,
 };
 
 const SEEDS: u64 = 150;
@@ -74,12 +74,12 @@ fn regression(plant: &Arc<dyn Plant>) -> Box<dyn Estimator> {
 }
 
 fn run(
-    plant: &Arc<dyn Plant>,
+    (domain, plant): (Domain, &Arc<dyn Plant>),
     planner: &mut dyn Planner,
     estimator: fn(&Arc<dyn Plant>) -> Box<dyn Estimator>,
     seed: u64,
 ) -> Outcome {
-    let cost = miac_cost(plant.as_ref());
+    let cost = Cost::miac(domain, plant.spec().goal.clone());
     let mut estimator = estimator(plant);
     let steps = plant.spec().episode_length;
     rollout(
@@ -128,7 +128,7 @@ fn main() {
         for seed in 0..SEEDS {
             let mpc = Mpc::new(
                 plant.clone(),
-                miac_cost(plant.as_ref()),
+                Cost::miac(domain, plant.spec().goal.clone()),
                 MpcSettings::default(),
             );
             let mut timed = Timed {
@@ -137,7 +137,7 @@ fn main() {
                 terminations: BTreeMap::new(),
                 errors: BTreeMap::new(),
             };
-            let outcome = run(&plant, &mut timed, ekf, seed);
+            let outcome = run((domain, &plant), &mut timed, ekf, seed);
             solves += outcome.planner_iterations;
             plans += timed.times.len();
             times.extend(timed.times);
@@ -163,7 +163,7 @@ fn main() {
         let random: Vec<Outcome> = (0..SEEDS)
             .map(|seed| {
                 let mut planner = RandomPlanner::new(plant.spec().bounds.clone());
-                run(&plant, &mut planner, ekf, seed)
+                run((domain, &plant), &mut planner, ekf, seed)
             })
             .collect();
         describe("Random + EKF", &random);
@@ -181,7 +181,7 @@ fn main() {
             let outcomes: Vec<Outcome> = (0..SEEDS)
                 .map(|seed| {
                     let mut planner = RandomPlanner::new(plant.spec().bounds.clone());
-                    run(&plant, &mut planner, estimator, seed)
+                    run((domain, &plant), &mut planner, estimator, seed)
                 })
                 .collect();
             let scored: Vec<(f64, f64)> = outcomes

@@ -1,6 +1,7 @@
 //! Costs seen by planners (docs/spec.md §3, the paper's `R_t(b, a)`): a quadratic stage cost on
 //! the mean and the input, and a terminal cost on the mean plus an uncertainty measure of `Σ`.
 
+use domains::Domain;
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
@@ -142,4 +143,56 @@ fn weighted_distance(weight: &DVector<f64>, x: &[f64], goal: &[f64]) -> f64 {
 
 fn weighted_norm(weight: &DVector<f64>, a: &[f64]) -> f64 {
     weight.iter().zip(a).map(|(w, ai)| w * ai * ai).sum()
+}
+
+/// The costs of docs/spec.md §3's table, the numbers the shipped experiment files write out (a
+/// harness test holds them to it): the cart-pole rows also serve `cartpole-upright`, the aircraft
+/// rows `aircraft-trim`. The quadratic measure, towards `goal`.
+impl Cost {
+    /// SysID on `domain`: no state cost, a small input cost and the terminal covariance term.
+    pub fn sysid(domain: Domain, goal: DVector<f64>) -> Cost {
+        let (nx, na, weight) = match domain {
+            Domain::Cartpole | Domain::CartpoleUpright => (4, 1, 1e-4),
+            Domain::Aircraft | Domain::AircraftTrim => (4, 2, 1e-5),
+        };
+        Cost {
+            state_weight: DVector::zeros(nx),
+            input_weight: DVector::from_element(na, weight),
+            terminal_weight: DVector::zeros(nx),
+            measure: UncertaintyMeasure::Quadratic,
+            lambda_theta: 1.0,
+            lambda_rest: weight,
+            goal,
+        }
+    }
+
+    /// MIAC on `domain`: the goal's stage and terminal weights and the input cost.
+    pub fn miac(domain: Domain, goal: DVector<f64>) -> Cost {
+        let diagonal = DVector::from_column_slice;
+        let (q, r, q_terminal, lambda_theta, lambda_rest) = match domain {
+            Domain::Cartpole | Domain::CartpoleUpright => (
+                diagonal(&[1e-10, 0.1, 1e-10, 0.1]),
+                diagonal(&[0.05]),
+                diagonal(&[1e-4, 0.1, 1e-4, 0.1]),
+                1.0,
+                1e-4,
+            ),
+            Domain::Aircraft | Domain::AircraftTrim => (
+                diagonal(&[10.0, 50.0, 100.0, 10.0]),
+                diagonal(&[1.0, 10.0]),
+                diagonal(&[10.0, 50.0, 100.0, 10.0]),
+                10.0,
+                0.1,
+            ),
+        };
+        Cost {
+            goal,
+            state_weight: q,
+            input_weight: r,
+            terminal_weight: q_terminal,
+            measure: UncertaintyMeasure::Quadratic,
+            lambda_theta,
+            lambda_rest,
+        }
+    }
 }

@@ -129,37 +129,16 @@ fn one_iteration_reaches_lqr_on_linear_quadratic_problem() {
     }
 }
 
-fn paper_costs(plant: &dyn Plant, measure: UncertaintyMeasure) -> Vec<Cost> {
-    let spec = plant.spec();
-    let (nx, na) = (spec.dims.nx, spec.dims.na);
-    let is_cartpole = spec.name.starts_with("cartpole");
-    let sysid = Cost {
-        goal: spec.goal.clone(),
-        state_weight: DVector::zeros(nx),
-        input_weight: DVector::from_element(na, if is_cartpole { 1e-4 } else { 1e-5 }),
-        terminal_weight: DVector::zeros(nx),
-        measure,
-        lambda_theta: 1.0,
-        lambda_rest: if is_cartpole { 1e-4 } else { 1e-5 },
-    };
-    let miac = if is_cartpole {
-        Cost {
-            state_weight: DVector::from_vec(vec![1e-10, 0.1, 1e-10, 0.1]),
-            input_weight: DVector::from_element(1, 0.05),
-            terminal_weight: DVector::from_vec(vec![1e-4, 0.1, 1e-4, 0.1]),
-            ..sysid.clone()
-        }
-    } else {
-        Cost {
-            state_weight: DVector::from_vec(vec![10.0, 50.0, 100.0, 10.0]),
-            input_weight: DVector::from_vec(vec![1.0, 10.0]),
-            terminal_weight: DVector::from_vec(vec![10.0, 50.0, 100.0, 10.0]),
-            lambda_theta: 10.0,
-            lambda_rest: 0.1,
-            ..sysid.clone()
-        }
-    };
-    vec![sysid, miac]
+/// The SysID and MIAC costs of docs/spec.md §3 on `domain` under `measure`.
+fn paper_costs(domain: Domain, plant: &dyn Plant, measure: UncertaintyMeasure) -> Vec<Cost> {
+    let goal = &plant.spec().goal;
+    [
+        Cost::sysid(domain, goal.clone()),
+        Cost::miac(domain, goal.clone()),
+    ]
+    .into_iter()
+    .map(|cost| Cost { measure, ..cost })
+    .collect()
 }
 
 /// Every plan, cold or warm: a non-empty cost history whose last entry is what the returned plan
@@ -169,13 +148,13 @@ fn paper_costs(plant: &dyn Plant, measure: UncertaintyMeasure) -> Vec<Cost> {
 fn accepted_iterations_never_raise_the_cost_and_actions_stay_in_bounds() {
     let mut rng = ChaCha8Rng::seed_from_u64(5);
     let mut worst = 0.0_f64;
-    for plant in catalogue_plants() {
+    for (domain, plant) in catalogue_plants() {
         for measure in [
             UncertaintyMeasure::Quadratic,
             UncertaintyMeasure::Trace,
             UncertaintyMeasure::Logdet,
         ] {
-            for cost in paper_costs(plant.as_ref(), measure) {
+            for cost in paper_costs(domain, plant.as_ref(), measure) {
                 let spec = plant.spec().clone();
                 let settings = BilqrSettings::default();
                 let mut bilqr = Bilqr::new(plant.clone(), cost.clone(), settings.clone());
@@ -225,7 +204,7 @@ fn accepted_iterations_never_raise_the_cost_and_actions_stay_in_bounds() {
 fn warm_sysid_iterations(observability: Observability) -> f64 {
     let plant: Arc<dyn Plant> = Arc::from(build_plant(Domain::Cartpole, observability).unwrap());
     let spec = plant.spec().clone();
-    let sysid = paper_costs(plant.as_ref(), UncertaintyMeasure::Quadratic).remove(0);
+    let sysid = Cost::sysid(Domain::Cartpole, spec.goal.clone());
     const SEEDS: u64 = 2;
     const STEPS: usize = 30;
     let iterations: usize = (0..SEEDS)

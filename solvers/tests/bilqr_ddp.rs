@@ -18,21 +18,10 @@ use solvers::{
 };
 
 /// docs/spec.md §3, "SysID · cart-pole" or "SysID · aircraft", under `measure`.
-fn sysid_cost(plant: &dyn Plant, measure: UncertaintyMeasure) -> Cost {
-    let spec = plant.spec();
-    let weight = if spec.name.starts_with("cartpole") {
-        1e-4
-    } else {
-        1e-5
-    };
+fn sysid_cost(domain: Domain, plant: &dyn Plant, measure: UncertaintyMeasure) -> Cost {
     Cost {
-        goal: spec.goal.clone(),
-        state_weight: DVector::zeros(spec.dims.nx),
-        input_weight: DVector::from_element(spec.dims.na, weight),
-        terminal_weight: DVector::zeros(spec.dims.nx),
         measure,
-        lambda_theta: 1.0,
-        lambda_rest: weight,
+        ..Cost::sysid(domain, plant.spec().goal.clone())
     }
 }
 
@@ -48,7 +37,7 @@ fn warm_plans(
     const STEPS: usize = 30;
     let plant: Arc<dyn Plant> = Arc::from(build_plant(domain, observability).unwrap());
     let spec = plant.spec().clone();
-    let cost = sysid_cost(plant.as_ref(), measure);
+    let cost = sysid_cost(domain, plant.as_ref(), measure);
     let settings = BilqrSettings {
         model,
         ..BilqrSettings::default()
@@ -144,7 +133,7 @@ fn auto_is_gauss_newton_for_the_quadratic_measure_and_adaptive_otherwise() {
                 model,
                 ..BilqrSettings::default()
             };
-            let cost = sysid_cost(plant.as_ref(), measure);
+            let cost = sysid_cost(Domain::Cartpole, plant.as_ref(), measure);
             let mut bilqr = Bilqr::new(plant.clone(), cost, settings);
             let mut rng = ChaCha8Rng::seed_from_u64(0);
             (0..3)

@@ -7,8 +7,7 @@ mod common;
 use std::sync::Arc;
 
 use common::{
-    catalogue_plants, mean_and_standard_error, miac_cost, random_matrix, rollout, rollout_observed,
-    spd,
+    catalogue_plants, mean_and_standard_error, random_matrix, rollout, rollout_observed, spd,
 };
 use domains::{
     Bounds, Dims, Domain, Gaussian, LinearPlant, Observability, Plant, PlantSpec, build_plant,
@@ -17,7 +16,7 @@ use nalgebra::{DMatrix, DVector};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
-use solvers::{Belief, BeliefDynamics, BeliefStep, Ekf, Estimator, RandomPlanner};
+use solvers::{Belief, BeliefDynamics, BeliefStep, Cost, Ekf, Estimator, RandomPlanner};
 
 /// x' = F_x x + F_θ θ + F_a a with 3 states, 2 parameters, 2 inputs, 2 observations.
 fn linear_plant(rng: &mut ChaCha8Rng) -> LinearPlant {
@@ -153,10 +152,10 @@ const DIVERGENCE_THRESHOLD: f64 = 1e6;
 #[test]
 fn ekf_needs_no_covariance_repair_while_the_state_stays_below_divergence() {
     let mut checked = 0;
-    for plant in catalogue_plants() {
+    for (domain, plant) in catalogue_plants() {
         let spec = plant.spec();
         let name = spec.name.clone();
-        let cost = miac_cost(plant.as_ref());
+        let cost = Cost::miac(domain, spec.goal.clone());
         let mut diverged = 0;
         for seed in 0..150 {
             let mut planner = RandomPlanner::new(spec.bounds.clone());
@@ -323,7 +322,7 @@ fn ekf_identifies_cartpole_pole_mass_from_random_inputs() {
     let plant: Arc<dyn Plant> =
         Arc::from(build_plant(Domain::Cartpole, Observability::Full).unwrap());
     let spec = plant.spec();
-    let cost = miac_cost(plant.as_ref());
+    let cost = Cost::miac(Domain::Cartpole, spec.goal.clone());
     let traces: Vec<f64> = (0..150)
         .filter_map(|seed| {
             let mut planner = RandomPlanner::new(spec.bounds.clone());

@@ -7,8 +7,8 @@ mod common;
 use std::sync::Arc;
 
 use common::{
-    CondensedLq, LinearModel, box_qp_reference, linear_plant, mean_and_standard_error, miac_cost,
-    rollout,
+    CondensedLq, LinearModel, box_qp_reference, catalogue_plants, linear_plant,
+    mean_and_standard_error, rollout,
 };
 use domains::{Domain, LinearPlant, Observability, Plant, build_plant};
 use nalgebra::{DMatrix, DVector};
@@ -142,23 +142,15 @@ fn mpc_plan_matches_reference_qp_with_bounds_active_late_in_the_horizon() {
     println!("MPC against the reference QP: states {state_error:.1e}, first input {first:.1e}");
 }
 
-fn miac_plants() -> Vec<Arc<dyn Plant>> {
-    [
-        (Domain::Cartpole, Observability::Full),
-        (Domain::Cartpole, Observability::Partial),
-        (Domain::CartpoleUpright, Observability::Full),
-        (Domain::Aircraft, Observability::Full),
-        (Domain::Aircraft, Observability::Partial),
-    ]
-    .into_iter()
-    .map(|(d, o)| Arc::from(build_plant(d, o).unwrap()))
-    .collect()
-}
-
-fn ekf_rollout(plant: &Arc<dyn Plant>, planner: &mut dyn Planner, seed: u64) -> common::Outcome {
+fn ekf_rollout(
+    domain: Domain,
+    plant: &Arc<dyn Plant>,
+    planner: &mut dyn Planner,
+    seed: u64,
+) -> common::Outcome {
     let spec = plant.spec();
     let mut ekf = Ekf::new(plant.clone(), Belief::from_prior(&spec.prior, spec.dims.nx));
-    let cost = miac_cost(plant.as_ref());
+    let cost = Cost::miac(domain, spec.goal.clone());
     rollout(
         plant.as_ref(),
         planner,
@@ -169,19 +161,19 @@ fn ekf_rollout(plant: &Arc<dyn Plant>, planner: &mut dyn Planner, seed: u64) -> 
     )
 }
 
-fn mpc_rollout(plant: &Arc<dyn Plant>, seed: u64) -> common::Outcome {
-    let cost = miac_cost(plant.as_ref());
+fn mpc_rollout(domain: Domain, plant: &Arc<dyn Plant>, seed: u64) -> common::Outcome {
+    let cost = Cost::miac(domain, plant.spec().goal.clone());
     let mut mpc = Mpc::new(plant.clone(), cost, MpcSettings::default());
-    ekf_rollout(plant, &mut mpc, seed)
+    ekf_rollout(domain, plant, &mut mpc, seed)
 }
 
 #[test]
 fn mpc_keeps_every_action_within_bounds_on_every_miac_cell() {
-    for plant in miac_plants() {
+    for (domain, plant) in catalogue_plants() {
         let bounds = &plant.spec().bounds;
         let mut failures = 0;
         for seed in 0..SEEDS {
-            let outcome = mpc_rollout(&plant, seed);
+            let outcome = mpc_rollout(domain, &plant, seed);
             failures += usize::from(outcome.failure.is_some());
             for (t, a) in outcome.actions.iter().enumerate() {
                 assert!(
@@ -206,12 +198,12 @@ fn mpc_with_ekf_balances_upright_cartpole_far_better_than_random() {
     let plant: Arc<dyn Plant> =
         Arc::from(build_plant(Domain::CartpoleUpright, Observability::Full).unwrap());
     let mpc: Vec<f64> = (0..SEEDS)
-        .map(|seed| mpc_rollout(&plant, seed).success)
+        .map(|seed| mpc_rollout(Domain::CartpoleUpright, &plant, seed).success)
         .collect();
     let random: Vec<f64> = (0..SEEDS)
         .map(|seed| {
             let mut planner = RandomPlanner::new(plant.spec().bounds.clone());
-            ekf_rollout(&plant, &mut planner, seed).success
+            ekf_rollout(Domain::CartpoleUpright, &plant, &mut planner, seed).success
         })
         .collect();
     let (mpc, mpc_se) = mean_and_standard_error(&mpc);

@@ -12,7 +12,6 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use solvers::{
     Belief, Cost, Ekf, Estimator, EstimatorError, NotApplicable, RandomPlanner, Regression,
-    UncertaintyMeasure,
 };
 
 const SEEDS: u64 = 150;
@@ -170,19 +169,6 @@ fn regression_is_not_applicable_to_partial_observation() {
     }
 }
 
-/// The SysID cart-pole cost; random inputs ignore it, the rollout only records it.
-fn sysid_cost(plant: &dyn Plant) -> Cost {
-    Cost {
-        goal: plant.spec().goal.clone(),
-        state_weight: DVector::zeros(4),
-        input_weight: DVector::from_element(1, 1e-4),
-        terminal_weight: DVector::zeros(4),
-        measure: UncertaintyMeasure::Quadratic,
-        lambda_theta: 1.0,
-        lambda_rest: 1e-4,
-    }
-}
-
 /// Largest true `|x|` past which docs/spec.md §1 calls a seed diverged.
 const DIVERGED: f64 = 1e6;
 
@@ -195,7 +181,8 @@ fn cartpole_scores(
 ) -> Vec<Option<(f64, f64, f64)>> {
     let plant: Arc<dyn Plant> =
         Arc::from(build_plant(Domain::Cartpole, Observability::Full).unwrap());
-    let cost = sysid_cost(plant.as_ref());
+    // Random inputs ignore the cost; the rollout only records it.
+    let cost = Cost::sysid(Domain::Cartpole, plant.spec().goal.clone());
     (0..SEEDS)
         .map(|seed| {
             let prior = Belief::from_prior(&plant.spec().prior, 4);

@@ -6,7 +6,8 @@ use std::collections::BTreeMap;
 use std::fs;
 use std::path::{Path, PathBuf};
 
-use harness::solvers::{Plan, PlanReport, Termination};
+use harness::domains::Domain;
+use harness::solvers::{Cost, Plan, PlanReport, Termination};
 use harness::{Experiment, NoObserver, Registry, Rollout, Seed, rollout};
 use nalgebra::DVector;
 
@@ -19,26 +20,25 @@ pub const PLANTS: [(&str, &str); 5] = [
     ("aircraft", "partial"),
 ];
 
-/// The `[cost]` table of docs/spec.md §3 for a domain and task.
-pub fn cost_table(domain: &str, task: &str) -> &'static str {
-    match (domain.starts_with("cartpole"), task) {
-        (true, "sysid") => {
-            "q = [0, 0, 0, 0]\nr = [1e-4]\nq_terminal = [0, 0, 0, 0]\n\
-             lambda_theta = 1.0\nlambda_rest = 1e-4\n"
-        }
-        (true, _) => {
-            "q = [1e-10, 0.1, 1e-10, 0.1]\nr = [0.05]\nq_terminal = [1e-4, 0.1, 1e-4, 0.1]\n\
-             lambda_theta = 1.0\nlambda_rest = 1e-4\n"
-        }
-        (false, "sysid") => {
-            "q = [0, 0, 0, 0]\nr = [1e-5, 1e-5]\nq_terminal = [0, 0, 0, 0]\n\
-             lambda_theta = 1.0\nlambda_rest = 1e-5\n"
-        }
-        (false, _) => {
-            "q = [10, 50, 100, 10]\nr = [1, 10]\nq_terminal = [10, 50, 100, 10]\n\
-             lambda_theta = 10.0\nlambda_rest = 0.1\n"
-        }
-    }
+/// The `[cost]` table of docs/spec.md §3 for a domain and task, from `Cost::sysid` and
+/// `Cost::miac` (goal and measure left to the plant's and the default).
+pub fn cost_table(domain: &str, task: &str) -> String {
+    let domain = Domain::all()
+        .find(|d| d.name() == domain)
+        .unwrap_or_else(|| panic!("{domain} is not a domain"));
+    let goal = DVector::zeros(4);
+    let cost = match task {
+        "sysid" => Cost::sysid(domain, goal),
+        _ => Cost::miac(domain, goal),
+    };
+    format!(
+        "q = {:?}\nr = {:?}\nq_terminal = {:?}\nlambda_theta = {:?}\nlambda_rest = {:?}\n",
+        cost.state_weight.as_slice(),
+        cost.input_weight.as_slice(),
+        cost.terminal_weight.as_slice(),
+        cost.lambda_theta,
+        cost.lambda_rest,
+    )
 }
 
 pub fn experiment_toml(

@@ -23,14 +23,22 @@ pub(crate) fn multiply(out: &mut impl ColumnMajorMut, a: &impl ColumnMajor, b: &
 }
 
 /// `out = aᵀ b`.
-pub(crate) fn multiply_tn(out: &mut impl ColumnMajorMut, a: &impl ColumnMajor, b: &impl ColumnMajor) {
+pub(crate) fn multiply_tn(
+    out: &mut impl ColumnMajorMut,
+    a: &impl ColumnMajor,
+    b: &impl ColumnMajor,
+) {
     let ((a_rows, a_cols), (b_rows, b_cols)) = (a.shape(), b.shape());
     debug_assert_eq!((a_rows, out.shape()), (b_rows, (a_cols, b_cols)));
     product(out, a, b, true, false);
 }
 
 /// `out = a bᵀ`.
-pub(crate) fn multiply_nt(out: &mut impl ColumnMajorMut, a: &impl ColumnMajor, b: &impl ColumnMajor) {
+pub(crate) fn multiply_nt(
+    out: &mut impl ColumnMajorMut,
+    a: &impl ColumnMajor,
+    b: &impl ColumnMajor,
+) {
     let ((a_rows, a_cols), (b_rows, b_cols)) = (a.shape(), b.shape());
     debug_assert_eq!((a_cols, out.shape()), (b_cols, (a_rows, b_rows)));
     product(out, a, b, false, true);

@@ -1,8 +1,8 @@
 //! Shared by the solvers' tests: a rollout with the harness's structure (truth from the prior,
-//! separate noise streams per seed), the catalogue's plants, the MIAC costs of docs/spec.md §3, a
-//! linear test plant, and references written independently of `solvers`: the belief dynamics and a
-//! plan's belief cost in textbook form, and the condensed LQ problem of a linear plant with its
-//! box-constrained minimiser certified by the KKT conditions.
+//! separate noise streams per seed), the catalogue's plants, a linear test plant, and references
+//! written independently of `solvers`: the belief dynamics and a plan's belief cost in textbook
+//! form, and the condensed LQ problem of a linear plant with its box-constrained minimiser
+//! certified by the KKT conditions. The costs are `Cost::sysid` and `Cost::miac`.
 
 #![allow(dead_code)]
 
@@ -16,7 +16,7 @@ use nalgebra::{DMatrix, DVector};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
-use solvers::{Belief, Cost, Estimator, EstimatorError, Planner, UncertaintyMeasure};
+use solvers::{Belief, Cost, Estimator, EstimatorError, Planner};
 
 /// One seed's independent streams: truth, process noise, observation noise, planner.
 pub fn streams(seed: u64) -> [ChaCha8Rng; 4] {
@@ -129,43 +129,17 @@ pub fn rollout_observed(
     }
 }
 
-/// The five plants of the catalogue (docs/spec.md §2): each domain with each observability it has.
-pub fn catalogue_plants() -> Vec<Arc<dyn Plant>> {
+/// The five plants of the catalogue (docs/spec.md §2) with their domains: each domain with each
+/// observability it has.
+pub fn catalogue_plants() -> Vec<(Domain, Arc<dyn Plant>)> {
     [Domain::Cartpole, Domain::CartpoleUpright, Domain::Aircraft]
         .into_iter()
         .flat_map(|d| {
             [Observability::Full, Observability::Partial]
                 .into_iter()
-                .filter_map(move |o| build_plant(d, o).ok().map(Arc::from))
+                .filter_map(move |o| build_plant(d, o).ok().map(|p| (d, Arc::from(p))))
         })
         .collect()
-}
-
-/// The MIAC costs of docs/spec.md §3, goal from the plant.
-pub fn miac_cost(plant: &dyn Plant) -> Cost {
-    let diag = |v: &[f64]| DVector::from_row_slice(v);
-    let goal = plant.spec().goal.clone();
-    if plant.spec().name.starts_with("cartpole") {
-        Cost {
-            goal,
-            state_weight: diag(&[1e-10, 0.1, 1e-10, 0.1]),
-            input_weight: diag(&[0.05]),
-            terminal_weight: diag(&[1e-4, 0.1, 1e-4, 0.1]),
-            measure: UncertaintyMeasure::Quadratic,
-            lambda_theta: 1.0,
-            lambda_rest: 1e-4,
-        }
-    } else {
-        Cost {
-            goal,
-            state_weight: diag(&[10.0, 50.0, 100.0, 10.0]),
-            input_weight: diag(&[1.0, 10.0]),
-            terminal_weight: diag(&[10.0, 50.0, 100.0, 10.0]),
-            measure: UncertaintyMeasure::Quadratic,
-            lambda_theta: 10.0,
-            lambda_rest: 0.1,
-        }
-    }
 }
 
 pub fn mean(values: impl IntoIterator<Item = f64>) -> f64 {
