@@ -25,6 +25,13 @@ fn quickstart() -> String {
     experiment_toml("cartpole", "full", "sysid", &["random+ekf"], 3)
 }
 
+/// `text` with `from` replaced by `to`, which must be there: a test whose edit missed would run a
+/// valid file and test nothing.
+fn replaced(text: &str, from: &str, to: &str) -> String {
+    assert!(text.contains(from), "{from:?} is not in {text}");
+    text.replace(from, to)
+}
+
 /// Runs `miac run` on `text` and checks for a one-line error containing every piece of `expected`.
 fn assert_refused(name: &str, text: &str, expected: &[&str]) {
     assert_refused_with(name, text, &[], expected);
@@ -72,7 +79,11 @@ fn unknown_field_is_named() {
 
 #[test]
 fn unknown_domain_lists_the_known_ones() {
-    let text = quickstart().replace("domain = \"cartpole\"", "domain = \"pendulum\"");
+    let text = replaced(
+        &quickstart(),
+        "domain = \"cartpole\"",
+        "domain = \"pendulum\"",
+    );
     let expected = [
         "domain: \"pendulum\" is not available",
         "known: cartpole, cartpole-upright, aircraft",
@@ -90,7 +101,11 @@ fn unknown_domain_lists_the_known_ones() {
 
 #[test]
 fn unknown_solver_lists_the_known_ones() {
-    let text = quickstart().replace("[\"random+ekf\"]", "[\"random+ekf\", \"magic\"]");
+    let text = replaced(
+        &quickstart(),
+        "[\"random+ekf\"]",
+        "[\"random+ekf\", \"magic\"]",
+    );
     assert_refused(
         "unknown-solver",
         &text,
@@ -128,7 +143,7 @@ fn dimension_mismatch_names_the_field_and_the_sizes() {
         &text,
         &["plant.w_x: has 3 entries, cartpole-full needs 4"],
     );
-    let text = quickstart().replace("q = [0, 0, 0, 0]", "q = [0, 0]");
+    let text = replaced(&quickstart(), "q = [0.0, 0.0, 0.0, 0.0]", "q = [0, 0]");
     assert_refused("q-size", &text, &["cost.q", "2 entries", "needs 4"]);
     let text = experiment_toml("aircraft", "partial", "sysid", &["random+ekf"], 3)
         + "\n[plant]\nv = [1, 1, 1, 1]\n";
