@@ -9,6 +9,7 @@ use std::sync::Arc;
 
 use thiserror::Error;
 
+use crate::costs::CostTable;
 use crate::experiment::Experiment;
 use crate::fs::{WriteError, remove_stale_temporaries};
 use crate::output;
@@ -121,6 +122,9 @@ pub fn run_batch(
             return Err(BatchError::Incomplete { missing, stale });
         }
     }
+    if shard.is_some() {
+        note_estimated_costs(&batch.experiments);
+    }
     let shard_seeds = shard.map(|s| s.seeds_of(&batch.experiments.iter().collect::<Vec<_>>()));
     let mut cells = Vec::with_capacity(batch.experiments.len());
     for (i, experiment) in batch.experiments.into_iter().enumerate() {
@@ -148,6 +152,27 @@ pub fn run_batch(
         cells.push(cell);
     }
     Ok(cells)
+}
+
+/// One `note:` line on stderr if the shards' split estimates the cost of some cells' seeds, which
+/// the shipped table (harness/experiments/costs.toml) has not measured.
+fn note_estimated_costs(experiments: &[Experiment]) {
+    let estimated: Vec<String> = experiments
+        .iter()
+        .flat_map(|e| {
+            let cost = CostTable::shipped().cell_cost(e);
+            cost.estimated
+                .into_iter()
+                .map(move |solver| format!("{} · {solver}", e.name))
+        })
+        .collect();
+    if !estimated.is_empty() {
+        eprintln!(
+            "note: the shards' split estimates the cost of {} (cell · solver) from their size: \
+             harness/experiments/costs.toml has not measured them (`miac costs` refreshes it)",
+            estimated.join(", ")
+        );
+    }
 }
 
 /// `cell · solver · seed` of every unit of `experiment` that `store` lacks, for the solvers that

@@ -21,15 +21,16 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use crate::batch::{BatchError, Part};
+use crate::costs::{CostTable, CostsError};
 use crate::experiment::{ConfigError, LoadError, load_experiment};
 use crate::fixtures::{self, FixtureError};
-use crate::fs::WriteError;
+use crate::fs::{self, WriteError};
 use crate::output;
 use crate::paper::{self, ReproduceError, ReproduceOptions};
 use crate::record::{self, RecordOptions, Recordings, SeedList};
 use crate::registry::Registry;
 use crate::run::{NoObservers, NoStore, ObserveRuns, RunError, RunOptions, run_observed};
-use crate::shards::{Shard, ShardError};
+use crate::shards::{self, Shard, ShardError};
 use crate::sweep::{self, SweepError, SweepOptions};
 use crate::writers::{Registration, Writer, WritersError};
 use clap::error::ErrorKind;
@@ -144,6 +145,26 @@ enum Command {
         #[arg(long, default_value = "fixtures")]
         fixtures: PathBuf,
     },
+    /// Measures the cost of a seed of each cell of `reproduce` from the timings.json files of a
+    /// reproduction, prints the table (--write: into EXPERIMENTS/costs.toml, which the shards'
+    /// split uses after a rebuild) and how evenly it and the size alone split the measured work.
+    Costs {
+        /// The output folder of `miac reproduce` (without --shard) whose timings are measured.
+        #[arg(long, default_value = "results")]
+        results: PathBuf,
+        /// The seeds that reproduction ran, 0..N of every cell.
+        #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
+        seeds: Option<u32>,
+        /// Folder of the experiment files.
+        #[arg(long, default_value = "harness/experiments")]
+        experiments: PathBuf,
+        /// Writes the table into EXPERIMENTS/costs.toml instead of printing it.
+        #[arg(long)]
+        write: bool,
+        /// Shard counts at which to compare the splits.
+        #[arg(long, value_name = "LIST", value_delimiter = ',', default_value = "8,32,128")]
+        balance: Vec<u32>,
+    },
     /// Prints the command that opens a recording in the Rerun viewer.
     View {
         /// A recording written by `--record`.
@@ -173,6 +194,8 @@ impl RecordArgs {
 enum CliError {
     #[error(transparent)]
     Load(#[from] LoadError),
+    #[error(transparent)]
+    Costs(#[from] CostsError),
     #[error(transparent)]
     Config(#[from] ConfigError),
     #[error(transparent)]
@@ -395,6 +418,13 @@ fn execute(command: Command, registry: &Registry) -> Result<(), CliError> {
                 println!("Every fixture in {}/ matches.", fixtures.display());
             }
         }
+        Command::Costs {
+            results,
+            seeds,
+            experiments,
+            write,
+            balance,
+        } => costs(&results, seeds, &experiments, write, &balance, registry)?,
         Command::View { file } => view(&file)?,
     }
     Ok(())
@@ -429,6 +459,53 @@ fn print_recordings(recordings: Option<&Recordings>) {
             recordings.options().dir.display()
         );
     }
+}
+
+/// `miac costs`: the measured table, and the busiest shard's excess over the mean of the
+/// measured work when the split weighs seeds by their size alone, by the shipped table and by
+/// the table just measured.
+fn costs(
+    results: &Path,
+    seeds: Option<u32>,
+    experiments: &Path,
+    write: bool,
+    balance: &[u32],
+    registry: &Registry,
+) -> Result<(), CliError> {
+    let cells: Vec<_> = paper::load_cells(experiments, registry, seeds)?
+        .into_iter()
+        .map(|(_, e)| e)
+        .collect();
+    let (measured, seconds) = CostTable::measure(results, &cells)?;
+    let file = experiments.join("costs.toml");
+    if write {
+        fs::write_atomic(&file, measured.to_toml().as_bytes()).map_err(|source| WriteError {
+            path: file.clone(),
+            source,
+        })?;
+        println!("Wrote {}; rebuild miac for the shards to use it.", file.display());
+    } else {
+        print!("{}", measured.to_toml());
+    }
+    let cells: Vec<&_> = cells.iter().collect();
+    let by_measured = |e: &_| (measured.cell_cost(e).seconds * 1e6).round().max(1.0) as u64;
+    println!(
+        "\nThe busiest shard's excess over the mean of the work measured in {}:\n\n\
+         | shards | by size | by the shipped table | by this table |\n|---|---|---|---|",
+        results.display()
+    );
+    for &count in balance.iter().filter(|&&count| count > 0) {
+        let excess = |cost: &dyn Fn(&_) -> u64| {
+            100.0 * shards::busiest_excess(count, &cells, cost, &seconds)
+        };
+        println!(
+            "| {count} | {:.1}% | {:.1}% | {:.1}% |",
+            excess(&shards::size_cost),
+            excess(&shards::expected_cost),
+            excess(&by_measured)
+        );
+    }
+    Ok(())
 }
 
 /// Prints `rerun FILE`, quoted for a POSIX shell; says how to get the viewer if it is missing.

@@ -46,6 +46,7 @@ pub mod prelude {
 }
 
 pub mod batch;
+pub mod costs;
 #[cfg(feature = "record")]
 pub mod cli;
 pub mod experiment;

@@ -3,6 +3,7 @@
 //! files. Every shard computes the same split from the same cells, so no shard needs to hear from
 //! another: units are taken in order of decreasing expected cost and each goes to the shard with
 //! the least expected work so far (the longest-processing-time rule), ties to the lower index.
+//! The expected cost of a seed is measured (`costs.rs`, `harness/experiments/costs.toml`).
 
 use std::collections::BTreeSet;
 use std::fmt;
@@ -11,6 +12,7 @@ use std::str::FromStr;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
+use crate::costs::{self, CostTable};
 use crate::experiment::Experiment;
 
 /// Shard `index` of `count`, `1 ≤ index ≤ count`; written `index/count`.
@@ -106,33 +108,82 @@ impl Shard {
     /// For each experiment, the seeds of `0..seeds` that are this shard's, by the split of
     /// every (experiment, seed) unit described in the module's documentation.
     pub fn seeds_of(&self, experiments: &[&Experiment]) -> Vec<BTreeSet<u32>> {
-        let mut units: Vec<(u64, usize, u32)> = experiments
-            .iter()
-            .enumerate()
-            .flat_map(|(cell, e)| (0..e.seeds).map(move |seed| (expected_cost(e), cell, seed)))
-            .collect();
-        // Costliest first; then in the cells' and seeds' own order.
-        units.sort_by(|a, b| b.0.cmp(&a.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
-        let mut load = vec![0u64; self.count as usize];
-        let mut mine = vec![BTreeSet::new(); experiments.len()];
-        for (cost, cell, seed) in units {
-            let lightest = (0..load.len()).min_by_key(|&s| (load[s], s)).unwrap_or(0);
-            load[lightest] += cost;
-            if lightest + 1 == self.index as usize {
-                mine[cell].insert(seed);
-            }
-        }
-        mine
+        split(self.count, experiments, &expected_cost)
+            .into_iter()
+            .map(|shards| {
+                (0u32..)
+                    .zip(shards)
+                    .filter(|&(_, shard)| shard == self.index)
+                    .map(|(seed, _)| seed)
+                    .collect()
+            })
+            .collect()
     }
 }
 
-/// The expected work of one seed of `experiment`, in arbitrary units: per solver, its steps
-/// times the square of the belief's length `n + n(n+1)/2`, the size of the planners' and the
-/// filter's matrices (an aircraft seed is about twenty cart-pole seeds).
+/// The shard (1 to `count`) of every seed of every experiment, by the longest-processing-time
+/// rule with `cost` of each of an experiment's seeds.
+pub fn split(
+    count: u32,
+    experiments: &[&Experiment],
+    cost: &dyn Fn(&Experiment) -> u64,
+) -> Vec<Vec<u32>> {
+    let mut units: Vec<(u64, usize, u32)> = experiments
+        .iter()
+        .enumerate()
+        .flat_map(|(cell, e)| {
+            let cost = cost(e);
+            (0..e.seeds).map(move |seed| (cost, cell, seed))
+        })
+        .collect();
+    // Costliest first; then in the cells' and seeds' own order.
+    units.sort_by(|a, b| b.0.cmp(&a.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
+    let mut load = vec![0u64; count as usize];
+    let mut shards: Vec<Vec<u32>> = experiments
+        .iter()
+        .map(|e| vec![0; e.seeds as usize])
+        .collect();
+    for (cost, cell, seed) in units {
+        let lightest = (0..load.len()).min_by_key(|&s| (load[s], s)).unwrap_or(0);
+        load[lightest] += cost;
+        shards[cell][seed as usize] = lightest as u32 + 1;
+    }
+    shards
+}
+
+/// How far the busiest of `count` shards' measured work exceeds the mean, as a fraction, when
+/// the split weighs each seed with `cost` and `seconds[cell][seed]` is what each seed took.
+pub fn busiest_excess(
+    count: u32,
+    experiments: &[&Experiment],
+    cost: &dyn Fn(&Experiment) -> u64,
+    seconds: &[Vec<f64>],
+) -> f64 {
+    let mut load = vec![0.0; count as usize];
+    for (shards, seconds) in split(count, experiments, cost).iter().zip(seconds) {
+        for (shard, seconds) in shards.iter().zip(seconds) {
+            load[*shard as usize - 1] += seconds;
+        }
+    }
+    let mean = load.iter().sum::<f64>() / f64::from(count);
+    load.iter().copied().fold(0.0, f64::max) / mean - 1.0
+}
+
+/// The expected work of one seed of `experiment`, in microseconds: the measured seconds of its
+/// solvers in the shipped table, estimated from the cell's size where it has none.
 pub fn expected_cost(experiment: &Experiment) -> u64 {
-    let n = experiment.cell.plant.spec().dims.n() as u64;
-    let belief = n + n * (n + 1) / 2;
-    experiment.solvers.len() as u64 * experiment.cell.steps as u64 * belief * belief
+    microseconds(CostTable::shipped().cell_cost(experiment).seconds)
+}
+
+/// The work of one seed of `experiment` by its size alone, in microseconds at one per unit of
+/// size per solver: the split before costs were measured (an aircraft seed is about twenty
+/// cart-pole seeds), kept to compare with.
+pub fn size_cost(experiment: &Experiment) -> u64 {
+    microseconds(experiment.solvers.len() as f64 * costs::size(experiment) * 1e-6)
+}
+
+fn microseconds(seconds: f64) -> u64 {
+    ((seconds * 1e6).round() as u64).max(1)
 }
 
 #[cfg(test)]

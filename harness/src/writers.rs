@@ -4,7 +4,8 @@
 //! start, with one error that names the other writer, while a writer it is not compatible with
 //! holds its registration; a registration whose lock is free belonged to a run that died, and is
 //! taken over with a warning. Only shards of the same run are compatible: they write disjoint
-//! per-seed files. Registering and checking happen under a short lock on `.writers/.lock`, so two
+//! per-seed files, or, two copies of one shard (a requeued task whose first copy still runs), the
+//! same files with the same bytes, which is said with a warning. Registering and checking happen under a short lock on `.writers/.lock`, so two
 //! runs that start at once cannot both miss each other.
 //!
 //! The locks are advisory `flock` locks (`std::fs::File::lock`). On a local file system they are
@@ -52,14 +53,19 @@ impl Writer {
         format!("{}.{}", self.host, self.pid)
     }
 
-    /// Shards of the same run, with different indices, may write one folder together.
+    /// Shards of the same run may write one folder together, the same shard twice included (a
+    /// task Slurm requeued while its first copy still runs): both write the same per-seed files,
+    /// byte for byte, each through a temporary file of its own renamed over the target.
     fn compatible_with(&self, other: &Writer) -> bool {
         match (self.shard, other.shard) {
-            (Some(mine), Some(theirs)) => {
-                self.run == other.run && mine.count == theirs.count && mine.index != theirs.index
-            }
+            (Some(mine), Some(theirs)) => self.run == other.run && mine.count == theirs.count,
             _ => false,
         }
+    }
+
+    /// Whether `other` is this very shard of this run, running in another process.
+    fn twin_of(&self, other: &Writer) -> bool {
+        self.compatible_with(other) && self.shard == other.shard
     }
 }
 
@@ -104,6 +110,17 @@ impl Registration {
                         dir: folder.to_owned(),
                         other,
                     });
+                }
+                if me.twin_of(&other) {
+                    warn(&format!(
+                        "{}: shard {} of this run is running twice, here and as pid {} on host \
+                         {} (a requeued task whose first copy still runs?); both write the same \
+                         per-seed files, byte for byte",
+                        folder.display(),
+                        other.shard.map(|s| s.to_string()).unwrap_or_default(),
+                        other.pid,
+                        other.host
+                    ));
                 }
             } else {
                 warn(&format!(
@@ -210,13 +227,16 @@ mod tests {
     }
 
     #[test]
-    fn only_other_shards_of_the_same_run_are_compatible() {
+    fn only_shards_of_the_same_run_are_compatible() {
         let whole = writer(1, "a", None);
         assert!(!whole.compatible_with(&writer(2, "a", None)));
         assert!(!whole.compatible_with(&writer(2, "a", Some((1, 2)))));
         let first = writer(1, "a", Some((1, 2)));
         assert!(first.compatible_with(&writer(2, "a", Some((2, 2)))));
-        assert!(!first.compatible_with(&writer(2, "a", Some((1, 2)))));
+        assert!(!first.twin_of(&writer(2, "a", Some((2, 2)))));
+        // The same shard twice: compatible, and a twin.
+        assert!(first.compatible_with(&writer(2, "a", Some((1, 2)))));
+        assert!(first.twin_of(&writer(2, "a", Some((1, 2)))));
         assert!(!first.compatible_with(&writer(2, "b", Some((2, 2)))));
         assert!(!first.compatible_with(&writer(2, "a", Some((2, 3)))));
     }

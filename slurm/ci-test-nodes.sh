@@ -1,0 +1,296 @@
+#!/usr/bin/env bash
+# CI's two-node Slurm test (issue 34): a cluster of two compute nodes, node1 and node2, each a
+# slurmd in a network and UTS namespace of its own (its host name, its address on a veth link to
+# a bridge), with munged and slurmctld in the test's own namespaces (host name ctl), all on one
+# file system: the results folder and the staged miac are shared as they would be on NFS.
+#
+#  1. `miac reproduce --seeds 4` as a 4-task array (one CPU a node, so the tasks land on both):
+#     Slurm's job completion records must name both hosts, and the merge must hold the bytes of a
+#     local run.
+#  2. The same array again into a fresh folder, and node2 dies while its task runs: every process
+#     in node2's namespace is killed (slurmd, slurmstepd, the task's process group) and the node
+#     is marked DOWN, as a health check would. The task must be requeued on node1, the dead
+#     task's writer registration taken over with exactly one `warning:` line, no half-written
+#     (temporary) file left, and the merge must again hold the bytes of the local run.
+#
+# The test's own network namespace has only loopback and the bridge 10.81.0.1/24; each node's has
+# loopback and its veth end (node1 10.81.0.11, node2 10.81.0.12). /etc/hosts is a private bind
+# mount in a mount namespace of the test's. Nothing can reach beyond those links. At the end,
+# however the test ends, the daemons are stopped by their process ids, every process left in a
+# node's namespace is killed, the veths and the bridge are deleted, and the namespaces go with
+# their last process.
+#
+# Where it cannot run (not root, no packages, namespaces not allowed) it says why and exits 77
+# (skipped), never 0; with MIAC_SLURM_REQUIRED=1 it fails then.
+#
+#   slurm/ci-test-nodes.sh
+#
+# MIAC (default $CARGO_TARGET_DIR/debug/miac), MIAC_SLURM_NODES_DIR (default
+# ${TMPDIR:-/tmp}/miac-slurm-nodes, wiped), MIAC_SLURM_PORTS (default "26827 26828").
+#
+# Beyond what slurm/ci-test.sh lists for a loopback Slurm 22.05:
+#  * a requeued job waits AuthInfo's cred_expire (120 s by default) before it starts again; 10 s
+#    here;
+#  * without accounting (slurmdbd) there is no sacct; jobcomp/filetxt writes one record per
+#    ended job with the node it ran on, which serves instead.
+set -euo pipefail
+self=$(readlink -f "${BASH_SOURCE[0]}")
+cd "$(dirname "$self")/.."
+export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/miac-bench/target}"
+miac=${MIAC:-$CARGO_TARGET_DIR/debug/miac}
+dir=${MIAC_SLURM_NODES_DIR:-${TMPDIR:-/tmp}/miac-slurm-nodes}
+read -r ctld_port slurmd_port <<<"${MIAC_SLURM_PORTS:-26827 26828}"
+export SLURM_CONF=$dir/etc/slurm.conf
+munge_socket=$dir/munge/munge.socket.2
+subnet=10.81.0
+bridge=miac-br
+nodes=(node1 node2)
+seeds=4
+shards=4
+
+# shellcheck source=slurm/ci-lib.sh
+source slurm/ci-lib.sh
+
+address_of() { # address_of node2 → 10.81.0.12
+    echo "$subnet.$((10 + ${1#node}))"
+}
+
+# Inside a node's fresh namespaces (started by start_node): its host name and address, then slurmd
+# in place of this shell, so that the pid start_node saw is the daemon's.
+if [[ ${1:-} == --node ]]; then
+    node=$2
+    hostname "$node"
+    ip link set lo up
+    for ((i = 0; i < 100; i++)); do
+        ip link show eth0 >/dev/null 2>&1 && break
+        sleep 0.05
+    done
+    ip addr add "$(address_of "$node")/24" dev eth0
+    ip link set eth0 up
+    exec slurmd -D -N "$node" -f "$SLURM_CONF"
+fi
+
+links=()      # the links this test created, deleted at the end
+node_pids=()  # "node pid" of each node's first process, its slurmd
+node_spaces=() # "node net-namespace" (readlink /proc/PID/ns/net), for killing what is left in it
+
+# Every process in network namespace $1 (one of a node's), SIGKILL: a node that dies.
+kill_namespace() {
+    local space=$1 proc pids=()
+    for proc in /proc/[0-9]*; do
+        [[ $(readlink "$proc/ns/net" 2>/dev/null) == "$space" ]] && pids+=("${proc#/proc/}")
+    done
+    ((${#pids[@]} == 0)) || kill -KILL "${pids[@]}" 2>/dev/null || true
+    echo "${#pids[@]}"
+}
+
+cleaned=0
+cleanup() {
+    ((cleaned)) && return
+    cleaned=1
+    set +e
+    local entry link
+    stop_daemons
+    for entry in "${node_spaces[@]}"; do
+        kill_namespace "${entry#* }" >/dev/null
+    done
+    for link in "${links[@]}"; do
+        ip link del "$link" 2>/dev/null
+    done
+    umount /etc/hosts 2>/dev/null
+}
+
+write_configuration() {
+    write_common_configuration
+    local node
+    cat >>"$SLURM_CONF" <<EOF
+SlurmctldHost=ctl($subnet.1)
+SlurmdSpoolDir=$dir/spool/%n
+SlurmdPidFile=$dir/pids/slurmd-%n.pid
+SlurmdLogFile=$dir/logs/slurmd-%n.log
+AuthInfo=socket=$munge_socket,cred_expire=10
+JobCompType=jobcomp/filetxt
+JobCompLoc=$dir/logs/jobcomp.txt
+EOF
+    printf '127.0.0.1 localhost\n%s.1 ctl\n' "$subnet" >"$dir/etc/hosts"
+    for node in "${nodes[@]}"; do
+        echo "NodeName=$node NodeAddr=$(address_of "$node") CPUs=1 State=UNKNOWN" >>"$SLURM_CONF"
+        echo "$(address_of "$node") $node" >>"$dir/etc/hosts"
+    done
+    echo "PartitionName=ci Nodes=$(
+        IFS=,
+        echo "${nodes[*]}"
+    ) Default=YES MaxTime=INFINITE State=UP" >>"$SLURM_CONF"
+    # The cluster's host names for every process of the test, and for nothing outside it.
+    mount --bind "$dir/etc/hosts" /etc/hosts
+}
+
+# start_node NODE: its namespaces, its end of a veth pair on the bridge, its slurmd.
+start_node() {
+    local node=$1 pid i own
+    unshare --net --uts -- "$self" --node "$node" </dev/null >"$dir/logs/$node.out" 2>&1 &
+    pid=$!
+    own=$(readlink /proc/self/ns/net)
+    for ((i = 0; i < 100; i++)); do
+        [[ $(readlink "/proc/$pid/ns/net" 2>/dev/null) != "$own" ]] && break
+        sleep 0.05
+    done
+    node_pids+=("$node $pid")
+    node_spaces+=("$node $(readlink "/proc/$pid/ns/net")")
+    daemons+=("slurmd-$node $pid")
+    ip link add "veth-$node" type veth peer name eth0 netns "$pid"
+    links+=("veth-$node")
+    ip link set "veth-$node" master "$bridge" up
+}
+
+pid_of() { # pid_of NODE: its slurmd's pid
+    local entry
+    for entry in "${node_pids[@]}"; do
+        [[ ${entry% *} == "$1" ]] && echo "${entry#* }"
+    done
+}
+
+start_cluster() {
+    local t0 node
+    t0=$(date +%s.%N)
+    hostname ctl
+    ip link set lo up
+    ip link add "$bridge" type bridge
+    links+=("$bridge")
+    ip addr add "$subnet.1/24" dev "$bridge"
+    ip link set "$bridge" up
+    start_munged_and_controller
+    for node in "${nodes[@]}"; do
+        start_node "$node"
+    done
+    for node in "${nodes[@]}"; do
+        until_ready 30 "$node" sh -c "sinfo -h -n $node -o %T | grep -qx idle"
+    done
+    say "munged, slurmctld and the slurmd of ${nodes[*]} up in $(seconds_since "$t0") s" \
+        "($(sinfo --version))"
+    # Nothing but loopback and the test's links in any of the namespaces, and each daemon on
+    # its link's address.
+    local links_here listening
+    links_here=$(ip -br link | awk '{ sub(/@.*/, "", $1); print $1 }' | sort | tr '\n' ' ')
+    [[ $links_here == "lo $bridge $(printf 'veth-%s ' "${nodes[@]}")" ]] ||
+        fail "the test's namespace has links beyond its own: $links_here"
+    for node in "${nodes[@]}"; do
+        links_here=$(nsenter --net="/proc/$(pid_of "$node")/ns/net" ip -br link |
+            awk '{ sub(/@.*/, "", $1); print $1 }' | sort | tr '\n' ' ')
+        [[ $links_here == "eth0 lo " ]] || fail "$node's namespace has links $links_here"
+        listening=$(nsenter --net="/proc/$(pid_of "$node")/ns/net" ss -ltnH |
+            awk '{ print $4 }' | tr '\n' ' ')
+        [[ $listening == "$(address_of "$node"):$slurmd_port " ]] ||
+            fail "$node's slurmd listens on $listening, not $(address_of "$node"):$slurmd_port"
+    done
+    listening=$(ss -ltnH | awk -v port=":$ctld_port\$" '$4 ~ port { print $4 }')
+    [[ $listening == "$subnet.1:$ctld_port" ]] ||
+        fail "slurmctld listens on ${listening:-nothing}, not $subnet.1:$ctld_port"
+    say "links: ctl has lo, $bridge ($subnet.1) and the veths; each node lo and eth0" \
+        "($(for node in "${nodes[@]}"; do printf '%s %s ' "$node" "$(address_of "$node")"; done))"
+}
+
+# hosts_of JOB: "node state×count; " for the tasks of array JOB, from the job completion records.
+hosts_of() {
+    awk -v job="ArrayJobId=$1" '$0 ~ " " job " " {
+            for (i = 1; i <= NF; i++) { split($i, f, "="); v[f[1]] = f[2] }
+            print v["NodeList"], v["JobState"]
+        }' "$dir/logs/jobcomp.txt" | sort | uniq -c | awk '{ printf "%s %s×%s; ", $2, $3, $1 }'
+}
+
+array_job_of() { # array_job_of NAME: the array's job id from submit.sh's output
+    sed -n 's/^array job \([0-9]*\):.*/\1/p' "$dir/logs/submit-$1.out"
+}
+
+# The node failure: once node2 runs a task and that task has registered as a writer and run for
+# a second, every process in node2's namespace is killed and the node marked DOWN.
+kill_node_mid_task() {
+    local node=node2 out=$1 deadline space task="" proc killed
+    space=$(for entry in "${node_spaces[@]}"; do [[ ${entry% *} == "$node" ]] && echo "${entry#* }"; done)
+    deadline=$(($(date +%s) + 60))
+    while [[ -z $task ]]; do
+        (($(date +%s) < deadline)) || fail "no task ran on $node within 60 s"
+        for proc in /proc/[0-9]*; do
+            [[ $(readlink "$proc/ns/net" 2>/dev/null) == "$space" ]] || continue
+            [[ $(readlink "$proc/exe" 2>/dev/null) == "$dir"/jobs/bin/miac-* ]] || continue
+            compgen -G "$out/.writers/$node.${proc#/proc/}.json" >/dev/null && task=${proc#/proc/}
+        done
+        sleep 0.1
+    done
+    sleep 1
+    ls "$out/.writers/$node.$task.json" >/dev/null 2>&1 ||
+        fail "the task on $node (pid $task) ended before it could be killed; the test needs longer tasks"
+    killed=$(kill_namespace "$space")
+    scontrol update NodeName="$node" State=DOWN Reason="killed by the test"
+    say "killed $node mid-task: $killed processes of its namespace (slurmd, slurmstepd, miac" \
+        "pid $task), node marked DOWN"
+}
+
+run_test() {
+    trap cleanup EXIT
+    trap 'exit 130' INT TERM
+    stop_leftovers
+    write_configuration
+    cp "$miac" "$dir/miac"
+    cp -r harness/experiments "$dir/experiments"
+    start_cluster
+    if [[ -n ${DEVHOOK:-} ]]; then eval "$DEVHOOK"; return; fi
+
+    local args=(--seeds "$seeds" --experiments "$dir/experiments") files job hosts
+    submit reproduce "$shards" --array=1-"$shards" reproduce "${args[@]}" \
+        --out "$dir/slurm-reproduce"
+    job=$(array_job_of reproduce)
+    hosts=$(hosts_of "$job")
+    say "the tasks of array $job ran on: $hosts"
+    [[ $hosts == *"node1 COMPLETED×"* && $hosts == *"node2 COMPLETED×"* ]] ||
+        fail "the tasks did not run on both nodes: $hosts"
+    run_locally reproduce "${args[@]}" --out "$dir/local-reproduce"
+    files=$(same_files "$dir/local-reproduce" "$dir/slurm-reproduce")
+
+    # The node failure, into a fresh folder with fresh logs.
+    mkdir "$dir/jobs/first"
+    mv "$dir"/jobs/miac-reproduce-* "$dir/jobs/first/"
+    local out=$dir/slurm-failure t0 status=0 warnings requeued
+    t0=$(date +%s.%N)
+    MIAC=$dir/miac MIAC_SLURM_DIR=$dir/jobs slurm/submit.sh --wait --cpus-per-task=1 \
+        --time=00:10:00 --array=1-"$shards" reproduce "${args[@]}" --out "$out" \
+        >"$dir/logs/submit-failure.out" 2>&1 &
+    local submitter=$!
+    kill_node_mid_task "$out"
+    wait "$submitter" || status=$?
+    ((status == 0)) || {
+        cat "$dir/logs/submit-failure.out" >&2
+        fail "after node2 died, the array or its merge failed (exit $status); logs in $dir/jobs/"
+    }
+    sed -i 's/^/failure: /' "$dir/logs/submit-failure.out"
+    job=$(sed -n 's/^failure: array job \([0-9]*\):.*/\1/p' "$dir/logs/submit-failure.out")
+    hosts=$(hosts_of "$job")
+    say "node failure: array $job and its merge in $(seconds_since "$t0") s; records: $hosts"
+    [[ $hosts == *"node2 NODE_FAIL×"* ]] || fail "no task of array $job ended NODE_FAIL on node2"
+    warnings=$(grep -h '^warning: ' "$dir"/jobs/miac-reproduce-*.out) || true
+    [[ $(grep -c . <<<"$warnings") == 1 && $warnings == *"on host node2)"* ]] ||
+        fail "expected one warning: line taking over node2's registration, found: $warnings"
+    say "the takeover: $warnings"
+    requeued=$(grep -h ', [0-9]* rollouts (' "$dir"/jobs/miac-reproduce-*.out | grep -v ' (0 resumed' |
+        head -n 1) || true
+    say "a resumed task: ${requeued:-none (the killed task had written no per-seed file)}"
+    files=$(same_files "$dir/local-reproduce" "$out")
+    stop_daemons
+    say "passed in $(seconds_since "$MIAC_SLURM_CI_STARTED") s: both merges hold the bytes of the" \
+        "local run ($files files; timings.json, wall times, not compared); daemons stopped"
+}
+
+if [[ ${1:-} == --in-namespace ]]; then
+    run_test
+    exit
+fi
+[[ -x $miac ]] || fail "MIAC=$miac is not an executable (cargo test --workspace builds it)"
+[[ $(id -u) == 0 ]] ||
+    skip "it starts munged, slurmctld and slurmd and makes network namespaces as root; uid $(id -u)"
+for program in ip unshare nsenter ss mount; do
+    command -v "$program" >/dev/null || skip "it needs $program (iproute2, util-linux)"
+done
+install_slurm "${TMPDIR:-/tmp}/miac-slurm-nodes-apt.log"
+probe=$(unshare --net --uts --mount -- sh -c 'ip link add miac-probe type bridge' 2>&1) ||
+    skip "network, UTS and mount namespaces with a bridge are not allowed here: $probe"
+exec unshare --net --uts --mount --propagation private -- "$self" --in-namespace
