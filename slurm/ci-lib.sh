@@ -131,7 +131,7 @@ MailProg=/bin/true
 SwitchType=switch/none
 SelectType=select/cons_tres
 SelectTypeParameters=CR_CPU
-SchedulerParameters=batch_sched_delay=0
+SchedulerParameters=batch_sched_delay=0${extra_scheduler_parameters:-}
 ReturnToService=2
 SlurmdParameters=config_overrides
 EOF

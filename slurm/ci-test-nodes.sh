@@ -29,8 +29,8 @@
 # ${TMPDIR:-/tmp}/miac-slurm-nodes, wiped), MIAC_SLURM_PORTS (default "26827 26828").
 #
 # Beyond what slurm/ci-test.sh lists for a loopback Slurm 22.05:
-#  * a requeued job waits AuthInfo's cred_expire (120 s by default) before it starts again; 10 s
-#    here;
+#  * a requeued job waits AuthInfo's cred_expire (120 s by default) before it starts again, 10 s
+#    here, and then for a pass of the backfill scheduler (bf_interval, 30 s by default), 1 s here;
 #  * without accounting (slurmdbd) there is no sacct; jobcomp/filetxt writes one record per
 #    ended job with the node it ran on, which serves instead.
 set -euo pipefail
@@ -47,6 +47,9 @@ bridge=miac-br
 nodes=(node1 node2)
 seeds=4
 shards=4
+# A requeued job waits for its begin time, then for a scheduler pass: the backfill scheduler's,
+# every bf_interval seconds (30 by default).
+extra_scheduler_parameters=,bf_interval=1
 
 # shellcheck source=slurm/ci-lib.sh
 source slurm/ci-lib.sh
@@ -70,15 +73,16 @@ if [[ ${1:-} == --node ]]; then
     exec slurmd -D -N "$node" -f "$SLURM_CONF"
 fi
 
-links=()      # the links this test created, deleted at the end
-node_pids=()  # "node pid" of each node's first process, its slurmd
-node_spaces=() # "node net-namespace" (readlink /proc/PID/ns/net), for killing what is left in it
+links=() # the links this test created, deleted at the end
+node_pids=() # "node pid" of each node's first process, its slurmd
+# $dir/netns/NODE: a bind mount of each node's network namespace, which keeps it (and its veth)
+# until the end, however its processes end, and names it for `-ef`.
 
-# Every process in network namespace $1 (one of a node's), SIGKILL: a node that dies.
+# Every process in NODE's network namespace, SIGKILL: a node that dies. Prints their count.
 kill_namespace() {
-    local space=$1 proc pids=()
+    local space=$dir/netns/$1 proc pids=()
     for proc in /proc/[0-9]*; do
-        [[ $(readlink "$proc/ns/net" 2>/dev/null) == "$space" ]] && pids+=("${proc#/proc/}")
+        [[ $proc/ns/net -ef $space ]] && pids+=("${proc#/proc/}")
     done
     ((${#pids[@]} == 0)) || kill -KILL "${pids[@]}" 2>/dev/null || true
     echo "${#pids[@]}"
@@ -91,8 +95,9 @@ cleanup() {
     set +e
     local entry link
     stop_daemons
-    for entry in "${node_spaces[@]}"; do
-        kill_namespace "${entry#* }" >/dev/null
+    for entry in "${node_pids[@]}"; do
+        kill_namespace "${entry% *}" >/dev/null
+        umount "$dir/netns/${entry% *}" 2>/dev/null
     done
     for link in "${links[@]}"; do
         ip link del "$link" 2>/dev/null
@@ -130,13 +135,17 @@ start_node() {
     local node=$1 pid i own
     unshare --net --uts -- "$self" --node "$node" </dev/null >"$dir/logs/$node.out" 2>&1 &
     pid=$!
+    # Not a job of this shell's any more: no "Killed" line when the test kills the node.
+    disown "$pid"
     own=$(readlink /proc/self/ns/net)
     for ((i = 0; i < 100; i++)); do
         [[ $(readlink "/proc/$pid/ns/net" 2>/dev/null) != "$own" ]] && break
         sleep 0.05
     done
     node_pids+=("$node $pid")
-    node_spaces+=("$node $(readlink "/proc/$pid/ns/net")")
+    mkdir -p "$dir/netns"
+    touch "$dir/netns/$node"
+    mount --bind "/proc/$pid/ns/net" "$dir/netns/$node"
     daemons+=("slurmd-$node $pid")
     ip link add "veth-$node" type veth peer name eth0 netns "$pid"
     links+=("veth-$node")
@@ -202,25 +211,23 @@ array_job_of() { # array_job_of NAME: the array's job id from submit.sh's output
     sed -n 's/^array job \([0-9]*\):.*/\1/p' "$dir/logs/submit-$1.out"
 }
 
-# The node failure: once node2 runs a task and that task has registered as a writer and run for
-# a second, every process in node2's namespace is killed and the node marked DOWN.
+# The node failure: once node2 runs a task and that task has registered as a writer of OUT and
+# run for half a second, every process in node2's namespace is killed and the node marked DOWN.
 kill_node_mid_task() {
-    local node=node2 out=$1 deadline space task="" proc killed
-    space=$(for entry in "${node_spaces[@]}"; do [[ ${entry% *} == "$node" ]] && echo "${entry#* }"; done)
+    local node=node2 out=$1 deadline task="" proc killed
     deadline=$(($(date +%s) + 60))
     while [[ -z $task ]]; do
         (($(date +%s) < deadline)) || fail "no task ran on $node within 60 s"
         for proc in /proc/[0-9]*; do
-            [[ $(readlink "$proc/ns/net" 2>/dev/null) == "$space" ]] || continue
-            [[ $(readlink "$proc/exe" 2>/dev/null) == "$dir"/jobs/bin/miac-* ]] || continue
-            compgen -G "$out/.writers/$node.${proc#/proc/}.json" >/dev/null && task=${proc#/proc/}
+            [[ $proc/ns/net -ef $dir/netns/$node && -e $out/.writers/$node.${proc#/proc/}.json ]] &&
+                task=${proc#/proc/}
         done
-        sleep 0.1
+        sleep 0.05
     done
-    sleep 1
-    ls "$out/.writers/$node.$task.json" >/dev/null 2>&1 ||
-        fail "the task on $node (pid $task) ended before it could be killed; the test needs longer tasks"
-    killed=$(kill_namespace "$space")
+    sleep 0.5
+    [[ -e $out/.writers/$node.$task.json ]] ||
+        fail "the task on $node (pid $task) ended before it could be killed; it needs more seeds"
+    killed=$(kill_namespace "$node")
     scontrol update NodeName="$node" State=DOWN Reason="killed by the test"
     say "killed $node mid-task: $killed processes of its namespace (slurmd, slurmstepd, miac" \
         "pid $task), node marked DOWN"
@@ -234,7 +241,6 @@ run_test() {
     cp "$miac" "$dir/miac"
     cp -r harness/experiments "$dir/experiments"
     start_cluster
-    if [[ -n ${DEVHOOK:-} ]]; then eval "$DEVHOOK"; return; fi
 
     local args=(--seeds "$seeds" --experiments "$dir/experiments") files job hosts
     submit reproduce "$shards" --array=1-"$shards" reproduce "${args[@]}" \
@@ -271,9 +277,10 @@ run_test() {
     [[ $(grep -c . <<<"$warnings") == 1 && $warnings == *"on host node2)"* ]] ||
         fail "expected one warning: line taking over node2's registration, found: $warnings"
     say "the takeover: $warnings"
-    requeued=$(grep -h ', [0-9]* rollouts (' "$dir"/jobs/miac-reproduce-*.out | grep -v ' (0 resumed' |
-        head -n 1) || true
-    say "a resumed task: ${requeued:-none (the killed task had written no per-seed file)}"
+    # Only the requeued task finds per-seed files of its shard already written.
+    requeued=$(grep -h '(shard [0-9]*/[0-9]*), [0-9]* rollouts (' "$dir"/jobs/miac-reproduce-*_*.out |
+        grep -v ' (0 resumed') || true
+    say "the requeued task: ${requeued:-resumed nothing (the killed copy wrote no per-seed file)}"
     files=$(same_files "$dir/local-reproduce" "$out")
     stop_daemons
     say "passed in $(seconds_since "$MIAC_SLURM_CI_STARTED") s: both merges hold the bytes of the" \

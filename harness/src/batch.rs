@@ -157,19 +157,17 @@ pub fn run_batch(
 /// One `note:` line on stderr if the shards' split estimates the cost of some cells' seeds, which
 /// the shipped table (harness/experiments/costs.toml) has not measured.
 fn note_estimated_costs(experiments: &[Experiment]) {
-    let estimated: Vec<String> = experiments
+    let estimated: Vec<&str> = experiments
         .iter()
-        .flat_map(|e| {
-            let cost = CostTable::shipped().cell_cost(e);
-            cost.estimated
-                .into_iter()
-                .map(move |solver| format!("{} · {solver}", e.name))
-        })
+        .filter(|e| !CostTable::shipped().cell_cost(e).estimated.is_empty())
+        .map(|e| e.name.as_str())
         .collect();
     if !estimated.is_empty() {
         eprintln!(
-            "note: the shards' split estimates the cost of {} (cell · solver) from their size: \
-             harness/experiments/costs.toml has not measured them (`miac costs` refreshes it)",
+            "note: harness/experiments/costs.toml has not measured {} of the {} cells ({}); the \
+             shards' split estimates their cost from their size (`miac costs` refreshes the table)",
+            estimated.len(),
+            experiments.len(),
             estimated.join(", ")
         );
     }

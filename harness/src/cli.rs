@@ -462,8 +462,7 @@ fn print_recordings(recordings: Option<&Recordings>) {
 }
 
 /// `miac costs`: the measured table, and the busiest shard's excess over the mean of the
-/// measured work when the split weighs seeds by their size alone, by the shipped table and by
-/// the table just measured.
+/// measured work when the split weighs seeds by their size alone and by the shipped table.
 fn costs(
     results: &Path,
     seeds: Option<u32>,
@@ -487,22 +486,31 @@ fn costs(
     } else {
         print!("{}", measured.to_toml());
     }
+    // Each seed at its cell's mean: the work a split by cell can balance, without the seeds'
+    // own spread.
+    let means: Vec<Vec<f64>> = seconds
+        .iter()
+        .map(|seeds| vec![seeds.iter().sum::<f64>() / seeds.len().max(1) as f64; seeds.len()])
+        .collect();
     let cells: Vec<&_> = cells.iter().collect();
-    let by_measured = |e: &_| (measured.cell_cost(e).seconds * 1e6).round().max(1.0) as u64;
     println!(
-        "\nThe busiest shard's excess over the mean of the work measured in {}:\n\n\
-         | shards | by size | by the shipped table | by this table |\n|---|---|---|---|",
+        "\nThe busiest shard's excess over the mean shard's planning seconds in {}, each seed at \
+         its cell's mean (expected) or at its own time (measured), when the split weighs seeds by \
+         their size alone or by the shipped table:\n\n\
+         | shards | by size, expected | by size, measured | by the table, expected | by the \
+         table, measured |\n|---|---|---|---|---|",
         results.display()
     );
     for &count in balance.iter().filter(|&&count| count > 0) {
-        let excess = |cost: &dyn Fn(&_) -> u64| {
-            100.0 * shards::busiest_excess(count, &cells, cost, &seconds)
+        let excess = |cost: &dyn Fn(&_) -> u64, seconds: &[Vec<f64>]| {
+            100.0 * shards::busiest_excess(count, &cells, cost, seconds)
         };
         println!(
-            "| {count} | {:.1}% | {:.1}% | {:.1}% |",
-            excess(&shards::size_cost),
-            excess(&shards::expected_cost),
-            excess(&by_measured)
+            "| {count} | {:.1}% | {:.1}% | {:.1}% | {:.1}% |",
+            excess(&shards::size_cost, &means),
+            excess(&shards::size_cost, &seconds),
+            excess(&shards::expected_cost, &means),
+            excess(&shards::expected_cost, &seconds),
         );
     }
     Ok(())

@@ -1,6 +1,8 @@
 //! The measured cost of one seed of each cell, for the shards' split (`shards::expected_cost`): per
-//! (cell, solver), the median planning seconds of a seed as a reproduction's `timings.json`
-//! records them, shipped as `harness/experiments/costs.toml` (compiled in, so that every shard of
+//! (cell, solver), the mean planning seconds of a seed as a reproduction's `timings.json` records
+//! them (the mean, not the median: a shard's work is a sum of seeds, whose expectation is the
+//! mean; seeds' times are skewed, the median of the aircraft's partially observed cell is 12%
+//! below its mean), shipped as `harness/experiments/costs.toml` (compiled in, so that every shard of
 //! one build splits alike) and refreshed by `miac costs`. A cell or solver the table lacks (a new
 //! cell, a sweep's point) is estimated from its size, its steps times the square of the belief's
 //! length, at the solver's median measured seconds per unit of size.
@@ -28,7 +30,7 @@ pub struct CostTable {
 pub struct MeasuredCell {
     /// Its [`size`], for the rate at which a cell without an entry is estimated.
     pub size: f64,
-    /// Median planning seconds of a seed, by solver.
+    /// Mean planning seconds of a seed, by solver.
     pub seconds: BTreeMap<String, f64>,
 }
 
@@ -62,7 +64,7 @@ pub enum CostsError {
 /// The header of the table's file.
 const HEADER: &str = "\
 # Measured cost of a seed of each cell, for the shards' split (harness/src/costs.rs): per solver,
-# the median planning seconds of a seed in the cell's timings.json. Refreshed by
+# the mean planning seconds of a seed in the cell's timings.json. Refreshed by
 # `miac costs --results RESULTS --seeds N --write` after `miac reproduce --seeds N --out RESULTS`;
 # compiled in, so a new table takes a rebuild. A cell or solver without an entry is estimated
 # from its size (steps times the square of the belief's length) at the solver's median measured
@@ -122,10 +124,10 @@ impl CostTable {
                 for (total, time) in seeds.iter_mut().zip(times) {
                     *total += time.unwrap_or(0.0);
                 }
-                let mut measured: Vec<f64> = times.iter().flatten().copied().collect();
-                measured.sort_by(f64::total_cmp);
-                if let Some(median) = median(&measured) {
-                    seconds.insert(solver.solver, median);
+                let measured: Vec<f64> = times.iter().flatten().copied().collect();
+                if !measured.is_empty() {
+                    let mean = measured.iter().sum::<f64>() / measured.len() as f64;
+                    seconds.insert(solver.solver, mean);
                 }
             }
             table.cells.insert(
@@ -156,7 +158,7 @@ impl CostTable {
     }
 
     /// The expected seconds of one seed of `experiment`: the sum over its solvers of their
-    /// measured medians, each missing one estimated from the cell's size.
+    /// measured means, each missing one estimated from the cell's size.
     pub fn cell_cost(&self, experiment: &Experiment) -> CellCost {
         let cell = self.cells.get(&experiment.name);
         let mut cost = CellCost {

@@ -421,3 +421,44 @@ fn shards_on_one_folder_merge_to_the_bytes_of_one_run() {
         "{stderr}"
     );
 }
+
+/// A Slurm task requeued while its first copy still runs (issue 34): two copies of one shard at
+/// once are let through, the later one says so with one warning, and as both write the same
+/// per-seed files, byte for byte, the merge still holds the bytes of one run.
+#[test]
+fn a_shard_running_twice_at_once_is_harmless() {
+    let dir = scratch_dir("reproduce-twins");
+    let clean = dir.join("clean");
+    reproduce(&experiments(), &clean, "1");
+    let out = dir.join("twins");
+    let copies: Vec<_> = ["1/2", "1/2", "2/2"]
+        .iter()
+        .map(|shard| {
+            miac_in(&out, &["reproduce", "--threads", "1", "--shard", shard])
+                .stdout(std::process::Stdio::null())
+                .stderr(std::process::Stdio::piped())
+                .spawn()
+                .unwrap()
+        })
+        .collect();
+    let mut warnings = Vec::new();
+    for child in copies {
+        let output = child.wait_with_output().unwrap();
+        let stderr = String::from_utf8_lossy(&output.stderr).into_owned();
+        assert!(output.status.success(), "{stderr}");
+        warnings.extend(
+            stderr
+                .lines()
+                .filter(|l| l.starts_with("warning:"))
+                .map(str::to_owned),
+        );
+    }
+    assert_eq!(warnings.len(), 1, "{warnings:?}");
+    assert!(
+        warnings[0].contains("shard 1/2 of this run is running twice, here and as pid "),
+        "{warnings:?}"
+    );
+    assert!(merge(&out).status.success());
+    assert_same_results(&clean, &out);
+    assert!(files_ending(&out, ".tmp").is_empty());
+}
