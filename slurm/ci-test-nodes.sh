@@ -68,12 +68,14 @@ if [[ ${1:-} == --node ]]; then
         ip link show eth0 >/dev/null 2>&1 && break
         sleep 0.05
     done
-    ip addr add "$(address_of "$node")/24" dev eth0
+    # replace: a node restarted in its old namespace has its address already.
+    ip addr replace "$(address_of "$node")/24" dev eth0
     ip link set eth0 up
     exec slurmd -D -N "$node" -f "$SLURM_CONF"
 fi
 
 links=() # the links this test created, deleted at the end
+submitter="" # the pid (and process group) of a submission running in the background
 node_pids=() # "node pid" of each node's first process, its slurmd
 # $dir/netns/NODE: a bind mount of each node's network namespace, which keeps it (and its veth)
 # until the end, however its processes end, and names it for `-ef`.
@@ -94,6 +96,7 @@ cleanup() {
     cleaned=1
     set +e
     local entry link
+    [[ -n $submitter ]] && kill -TERM -- "-$submitter" 2>/dev/null
     stop_daemons
     for entry in "${node_pids[@]}"; do
         kill_namespace "${entry% *}" >/dev/null
@@ -152,11 +155,25 @@ start_node() {
     ip link set "veth-$node" master "$bridge" up
 }
 
-pid_of() { # pid_of NODE: its slurmd's pid
-    local entry
+pid_of() { # pid_of NODE: its slurmd's pid, the latest if it was restarted
+    local entry pid=""
     for entry in "${node_pids[@]}"; do
-        [[ ${entry% *} == "$1" ]] && echo "${entry#* }"
+        [[ ${entry% *} == "$1" ]] && pid=${entry#* }
     done
+    echo "$pid"
+}
+
+# restart_node NODE: a new slurmd in NODE's namespace (kept by its bind mount, with its veth),
+# then the node back in service.
+restart_node() {
+    local node=$1
+    nsenter --net="$dir/netns/$node" unshare --uts -- "$self" --node "$node" </dev/null \
+        >>"$dir/logs/$node.out" 2>&1 &
+    node_pids+=("$node $!")
+    daemons+=("slurmd-$node $!")
+    disown "$!"
+    scontrol update NodeName="$node" State=RESUME >/dev/null 2>&1 || true
+    until_ready 30 "$node, restarted," sh -c "sinfo -h -n $node -o %T | grep -qx idle"
 }
 
 start_cluster() {
@@ -207,30 +224,137 @@ hosts_of() {
         }' "$dir/logs/jobcomp.txt" | sort | uniq -c | awk '{ printf "%s %s×%s; ", $2, $3, $1 }'
 }
 
-array_job_of() { # array_job_of NAME: the array's job id from submit.sh's output
-    sed -n 's/^array job \([0-9]*\):.*/\1/p' "$dir/logs/submit-$1.out"
-}
-
-# The node failure: once node2 runs a task and that task has registered as a writer of OUT and
-# run for half a second, every process in node2's namespace is killed and the node marked DOWN.
-kill_node_mid_task() {
-    local node=node2 out=$1 deadline task="" proc killed
+# task_on NODE OUT: the pid of a miac task that runs on NODE and has registered as a writer of
+# OUT, once there is one (60 s at most).
+task_on() {
+    local node=$1 out=$2 deadline proc
     deadline=$(($(date +%s) + 60))
-    while [[ -z $task ]]; do
+    while :; do
         (($(date +%s) < deadline)) || fail "no task ran on $node within 60 s"
         for proc in /proc/[0-9]*; do
-            [[ $proc/ns/net -ef $dir/netns/$node && -e $out/.writers/$node.${proc#/proc/}.json ]] &&
-                task=${proc#/proc/}
+            if [[ $proc/ns/net -ef $dir/netns/$node && -e $out/.writers/$node.${proc#/proc/}.json ]]; then
+                echo "${proc#/proc/}"
+                return
+            fi
         done
         sleep 0.05
     done
+}
+
+# start_array NAME OUT: the reproduce array into OUT with its merge, in the background
+# (`submitter` is its pid), its logs moved out of the way of the last array's first.
+start_array() {
+    local name=$1 out=$2
+    mkdir -p "$dir/jobs/before-$name"
+    mv "$dir"/jobs/miac-reproduce-* "$dir/jobs/before-$name/"
+    # In a process group of its own, which the clean-up ends if the test fails meanwhile.
+    MIAC=$dir/miac MIAC_SLURM_DIR=$dir/jobs setsid slurm/submit.sh --wait --cpus-per-task=1 \
+        --time=00:10:00 --array=1-"$shards" reproduce --seeds "$seeds" \
+        --experiments "$dir/experiments" --out "$out" >"$dir/logs/submit-$name.out" 2>&1 &
+    submitter=$!
+}
+
+# end_array NAME: waits for start_array's submission, which must succeed; sets `job`, the array's
+# id.
+end_array() {
+    local name=$1 status=0
+    wait "$submitter" || status=$?
+    submitter=""
+    ((status == 0)) || {
+        cat "$dir/logs/submit-$name.out" >&2
+        fail "$name: the array or its merge failed (exit $status); logs in $dir/jobs/"
+    }
+    job=$(sed -n 's/^array job \([0-9]*\):.*/\1/p' "$dir/logs/submit-$name.out")
+}
+
+# The two arrays' warnings, one a line.
+warnings_of_tasks() {
+    grep -h '^warning: ' "$dir"/jobs/miac-reproduce-*.out || true
+}
+
+# 1. Both nodes run tasks, and the merge holds the local run's bytes.
+both_nodes() {
+    local job hosts files
+    submit reproduce "$shards" --array=1-"$shards" reproduce --seeds "$seeds" \
+        --experiments "$dir/experiments" --out "$dir/slurm-reproduce"
+    job=$(sed -n 's/^array job \([0-9]*\):.*/\1/p' "$dir/logs/submit-reproduce.out")
+    hosts=$(hosts_of "$job")
+    say "the tasks of array $job ran on: $hosts"
+    [[ $hosts == *"node1 COMPLETED×"* && $hosts == *"node2 COMPLETED×"* ]] ||
+        fail "the tasks did not run on both nodes: $hosts"
+    run_locally reproduce --seeds "$seeds" --experiments "$dir/experiments" \
+        --out "$dir/local-reproduce"
+    files=$(same_files "$dir/local-reproduce" "$dir/slurm-reproduce")
+    say "both nodes: the merge holds the bytes of the local run ($files files)"
+}
+
+# 2. node2 dies half a second into a task: every process in its namespace is killed (slurmd,
+# slurmstepd, the task) and the node marked DOWN, as a health check would.
+node_dies() {
+    local out=$dir/slurm-failure t0 task killed job hosts warnings requeued files
+    t0=$(date +%s.%N)
+    start_array failure "$out"
+    task=$(task_on node2 "$out")
     sleep 0.5
-    [[ -e $out/.writers/$node.$task.json ]] ||
-        fail "the task on $node (pid $task) ended before it could be killed; it needs more seeds"
-    killed=$(kill_namespace "$node")
-    scontrol update NodeName="$node" State=DOWN Reason="killed by the test"
-    say "killed $node mid-task: $killed processes of its namespace (slurmd, slurmstepd, miac" \
-        "pid $task), node marked DOWN"
+    [[ -e $out/.writers/node2.$task.json ]] ||
+        fail "the task on node2 (pid $task) ended before it could be killed; it needs more seeds"
+    killed=$(kill_namespace node2)
+    scontrol update NodeName=node2 State=DOWN Reason="killed by the test"
+    say "node2 dies: $killed processes of its namespace killed (slurmd, slurmstepd, miac pid" \
+        "$task), the node marked DOWN"
+    end_array failure
+    hosts=$(hosts_of "$job")
+    say "node failure: array $job and its merge in $(seconds_since "$t0") s; records: $hosts"
+    [[ $hosts == *"node2 NODE_FAIL×"* ]] || fail "no task of array $job ended NODE_FAIL on node2"
+    warnings=$(warnings_of_tasks)
+    [[ $(grep -c . <<<"$warnings") == 1 && $warnings == *"taking over from "*"(pid $task on host node2)"* ]] ||
+        fail "expected one warning: line taking over node2's registration, found: $warnings"
+    say "the takeover: $warnings"
+    # Only the requeued task finds per-seed files of its shard already written.
+    requeued=$(grep -h '(shard [0-9]*/[0-9]*), [0-9]* rollouts (' "$dir"/jobs/miac-reproduce-*_*.out |
+        grep -v ' (0 resumed') || true
+    say "the requeued task: ${requeued:-resumed nothing (the killed copy wrote no per-seed file)}"
+    files=$(same_files "$dir/local-reproduce" "$out")
+    say "node failure: the merge holds the bytes of the local run ($files files), no temporary file"
+}
+
+# 3. A task runs twice at once: node2's task is stopped (SIGSTOP, a node that hangs) and its
+# slurmd killed, the node marked DOWN; once Slurm's requeued copy on node1 has registered, the
+# first copy goes on (SIGCONT). Both must end well, the later one saying so in one warning, and
+# the merge hold the local run's bytes.
+task_twice() {
+    local out=$dir/slurm-twice t0 task job hosts warnings files deadline
+    restart_node node2
+    t0=$(date +%s.%N)
+    start_array twice "$out"
+    task=$(task_on node2 "$out")
+    kill -STOP "$task"
+    kill -KILL "$(pid_of node2)"
+    scontrol update NodeName=node2 State=DOWN Reason="hangs, says the test"
+    task_on node1 "$out" >/dev/null
+    deadline=$(($(date +%s) + 60))
+    until grep -qs 'running twice' "$dir"/jobs/miac-reproduce-*.out; do
+        (($(date +%s) < deadline)) || fail "no requeued copy of node2's task within 60 s"
+        sleep 0.1
+    done
+    kill -CONT "$task"
+    say "a task twice: node2's miac (pid $task) stopped, its slurmd killed; requeued on node1," \
+        "then the first copy continued"
+    end_array twice
+    deadline=$(($(date +%s) + 60))
+    while kill -0 "$task" 2>/dev/null; do
+        (($(date +%s) < deadline)) || fail "the first copy (pid $task) did not end within 60 s"
+        sleep 0.1
+    done
+    hosts=$(hosts_of "$job")
+    # The merge may have started while the first copy still ran, and said so.
+    warnings=$(warnings_of_tasks | grep -v 'the merge reads what the shards have written') || true
+    [[ $(grep -c . <<<"$warnings") == 1 && $warnings == *"running twice, here and as pid $task on host node2"* ]] ||
+        fail "expected one warning: line naming the first copy, found: $warnings"
+    say "the twin: $warnings"
+    files=$(same_files "$dir/local-reproduce" "$out")
+    say "a task twice: array $job and its merge in $(seconds_since "$t0") s ($hosts), the merge" \
+        "holds the bytes of the local run ($files files)"
 }
 
 run_test() {
@@ -241,50 +365,12 @@ run_test() {
     cp "$miac" "$dir/miac"
     cp -r harness/experiments "$dir/experiments"
     start_cluster
-
-    local args=(--seeds "$seeds" --experiments "$dir/experiments") files job hosts
-    submit reproduce "$shards" --array=1-"$shards" reproduce "${args[@]}" \
-        --out "$dir/slurm-reproduce"
-    job=$(array_job_of reproduce)
-    hosts=$(hosts_of "$job")
-    say "the tasks of array $job ran on: $hosts"
-    [[ $hosts == *"node1 COMPLETED×"* && $hosts == *"node2 COMPLETED×"* ]] ||
-        fail "the tasks did not run on both nodes: $hosts"
-    run_locally reproduce "${args[@]}" --out "$dir/local-reproduce"
-    files=$(same_files "$dir/local-reproduce" "$dir/slurm-reproduce")
-
-    # The node failure, into a fresh folder with fresh logs.
-    mkdir "$dir/jobs/first"
-    mv "$dir"/jobs/miac-reproduce-* "$dir/jobs/first/"
-    local out=$dir/slurm-failure t0 status=0 warnings requeued
-    t0=$(date +%s.%N)
-    MIAC=$dir/miac MIAC_SLURM_DIR=$dir/jobs slurm/submit.sh --wait --cpus-per-task=1 \
-        --time=00:10:00 --array=1-"$shards" reproduce "${args[@]}" --out "$out" \
-        >"$dir/logs/submit-failure.out" 2>&1 &
-    local submitter=$!
-    kill_node_mid_task "$out"
-    wait "$submitter" || status=$?
-    ((status == 0)) || {
-        cat "$dir/logs/submit-failure.out" >&2
-        fail "after node2 died, the array or its merge failed (exit $status); logs in $dir/jobs/"
-    }
-    sed -i 's/^/failure: /' "$dir/logs/submit-failure.out"
-    job=$(sed -n 's/^failure: array job \([0-9]*\):.*/\1/p' "$dir/logs/submit-failure.out")
-    hosts=$(hosts_of "$job")
-    say "node failure: array $job and its merge in $(seconds_since "$t0") s; records: $hosts"
-    [[ $hosts == *"node2 NODE_FAIL×"* ]] || fail "no task of array $job ended NODE_FAIL on node2"
-    warnings=$(grep -h '^warning: ' "$dir"/jobs/miac-reproduce-*.out) || true
-    [[ $(grep -c . <<<"$warnings") == 1 && $warnings == *"on host node2)"* ]] ||
-        fail "expected one warning: line taking over node2's registration, found: $warnings"
-    say "the takeover: $warnings"
-    # Only the requeued task finds per-seed files of its shard already written.
-    requeued=$(grep -h '(shard [0-9]*/[0-9]*), [0-9]* rollouts (' "$dir"/jobs/miac-reproduce-*_*.out |
-        grep -v ' (0 resumed') || true
-    say "the requeued task: ${requeued:-resumed nothing (the killed copy wrote no per-seed file)}"
-    files=$(same_files "$dir/local-reproduce" "$out")
+    both_nodes
+    node_dies
+    task_twice
     stop_daemons
-    say "passed in $(seconds_since "$MIAC_SLURM_CI_STARTED") s: both merges hold the bytes of the" \
-        "local run ($files files; timings.json, wall times, not compared); daemons stopped"
+    say "passed in $(seconds_since "$MIAC_SLURM_CI_STARTED") s: the three merges hold the bytes" \
+        "of the local run (timings.json, wall times, not compared); daemons stopped"
 }
 
 if [[ ${1:-} == --in-namespace ]]; then

@@ -100,10 +100,13 @@ pub fn run_batch(
         Part::Whole | Part::Merge => None,
     };
     let description = format!("{program:?} {}", batch.description);
-    let registration =
-        Registration::acquire(batch.out, &Writer::this_process(description, shard), &|w| {
-            eprintln!("warning: {w}")
-        })?;
+    let me = Writer::this_process(description, shard);
+    let me = if part == Part::Merge {
+        me.merging()
+    } else {
+        me
+    };
+    let registration = Registration::acquire(batch.out, &me, &|w| eprintln!("warning: {w}"))?;
     let live = |tag: &str| registration.live_writers().contains(tag);
     remove_stale_temporaries(batch.out, &live)?;
     let open = |experiment: &Experiment| {

@@ -162,7 +162,12 @@ enum Command {
         #[arg(long)]
         write: bool,
         /// Shard counts at which to compare the splits.
-        #[arg(long, value_name = "LIST", value_delimiter = ',', default_value = "8,32,128")]
+        #[arg(
+            long,
+            value_name = "LIST",
+            value_delimiter = ',',
+            default_value = "8,32,128"
+        )]
         balance: Vec<u32>,
     },
     /// Prints the command that opens a recording in the Rerun viewer.
@@ -482,7 +487,10 @@ fn costs(
             path: file.clone(),
             source,
         })?;
-        println!("Wrote {}; rebuild miac for the shards to use it.", file.display());
+        println!(
+            "Wrote {}; rebuild miac for the shards to use it.",
+            file.display()
+        );
     } else {
         print!("{}", measured.to_toml());
     }

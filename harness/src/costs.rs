@@ -146,7 +146,11 @@ impl CostTable {
     pub fn to_toml(&self) -> String {
         let mut out = HEADER.to_owned();
         for (name, cell) in &self.cells {
-            let _ = write!(out, "\n[cells.{name}]\nsize = {:.3e}\nseconds = {{ ", cell.size);
+            let _ = write!(
+                out,
+                "\n[cells.{name}]\nsize = {:.3e}\nseconds = {{ ",
+                cell.size
+            );
             let entries: Vec<String> = cell
                 .seconds
                 .iter()
@@ -184,7 +188,11 @@ impl CostTable {
             let mut rates: Vec<f64> = self
                 .cells
                 .values()
-                .flat_map(|cell| cell.seconds.iter().map(move |(name, s)| (name, s / cell.size)))
+                .flat_map(|cell| {
+                    cell.seconds
+                        .iter()
+                        .map(move |(name, s)| (name, s / cell.size))
+                })
                 .filter(|(name, _)| only.is_none_or(|only| only == name.as_str()))
                 .map(|(_, rate)| rate)
                 .collect();
@@ -263,7 +271,10 @@ mod tests {
         // A solver measured nowhere: the median rate of all of them, (2 + 0.5) / 2 per size.
         let unmeasured = cartpole("measured", &["bilqr", "mpc+ekf"]);
         let cost = table.cell_cost(&unmeasured);
-        assert_eq!((cost.seconds, cost.estimated.clone()), (2.0 + 1.25, vec!["mpc+ekf".into()]));
+        assert_eq!(
+            (cost.seconds, cost.estimated.clone()),
+            (2.0 + 1.25, vec!["mpc+ekf".into()])
+        );
         // The text round-trips to within its 3 digits.
         let again: CostTable = toml::from_str(&table.to_toml()).unwrap();
         assert_eq!(again.cell_cost(&measured).seconds, 2.5);

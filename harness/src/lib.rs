@@ -46,9 +46,9 @@ pub mod prelude {
 }
 
 pub mod batch;
-pub mod costs;
 #[cfg(feature = "record")]
 pub mod cli;
+pub mod costs;
 pub mod experiment;
 pub mod figures;
 pub mod fixtures;

@@ -5,7 +5,8 @@
 //! holds its registration; a registration whose lock is free belonged to a run that died, and is
 //! taken over with a warning. Only shards of the same run are compatible: they write disjoint
 //! per-seed files, or, two copies of one shard (a requeued task whose first copy still runs), the
-//! same files with the same bytes, which is said with a warning. Registering and checking happen under a short lock on `.writers/.lock`, so two
+//! same files with the same bytes, which is said with a warning; and the merge of a run may run
+//! beside its shards, whose files it only reads. Registering and checking happen under a short lock on `.writers/.lock`, so two
 //! runs that start at once cannot both miss each other.
 //!
 //! The locks are advisory `flock` locks (`std::fs::File::lock`). On a local file system they are
@@ -34,6 +35,9 @@ pub struct Writer {
     /// What the writer computes; shards of one run share it.
     pub run: String,
     pub shard: Option<Shard>,
+    /// A merge of the run's shards: it reads their per-seed files and writes the result files.
+    #[serde(default)]
+    pub merge: bool,
 }
 
 impl Writer {
@@ -46,6 +50,15 @@ impl Writer {
             command: std::env::args().collect::<Vec<_>>().join(" "),
             run,
             shard,
+            merge: false,
+        }
+    }
+
+    /// This writer as the merge of its run's shards.
+    pub fn merging(self) -> Self {
+        Self {
+            merge: true,
+            ..self
         }
     }
 
@@ -56,11 +69,17 @@ impl Writer {
     /// Shards of the same run may write one folder together, the same shard twice included (a
     /// task Slurm requeued while its first copy still runs): both write the same per-seed files,
     /// byte for byte, each through a temporary file of its own renamed over the target.
+    /// A merge may run beside shards of its run, whose files it only reads: a shard that still
+    /// runs once the merge has found every file present (a requeued task's first copy) writes
+    /// them again with the same bytes.
     fn compatible_with(&self, other: &Writer) -> bool {
-        match (self.shard, other.shard) {
-            (Some(mine), Some(theirs)) => self.run == other.run && mine.count == theirs.count,
-            _ => false,
-        }
+        self.run == other.run
+            && match (self.shard, other.shard) {
+                (Some(mine), Some(theirs)) => mine.count == theirs.count,
+                (Some(_), None) => other.merge,
+                (None, Some(_)) => self.merge,
+                (None, None) => false,
+            }
     }
 
     /// Whether `other` is this very shard of this run, running in another process.
@@ -116,6 +135,15 @@ impl Registration {
                         "{}: shard {} of this run is running twice, here and as pid {} on host \
                          {} (a requeued task whose first copy still runs?); both write the same \
                          per-seed files, byte for byte",
+                        folder.display(),
+                        other.shard.map(|s| s.to_string()).unwrap_or_default(),
+                        other.pid,
+                        other.host
+                    ));
+                } else if me.merge {
+                    warn(&format!(
+                        "{}: shard {} of this run still runs as pid {} on host {}; the merge \
+                         reads what the shards have written and lists what is missing",
                         folder.display(),
                         other.shard.map(|s| s.to_string()).unwrap_or_default(),
                         other.pid,
@@ -206,6 +234,7 @@ fn registrations(dir: &Path) -> io::Result<Vec<(PathBuf, Writer, bool)>> {
             command: format!("unreadable registration {name}"),
             run: String::new(),
             shard: None,
+            merge: false,
         });
         found.push((path, writer, alive));
     }
@@ -223,6 +252,7 @@ mod tests {
             command: "miac".into(),
             run: run.into(),
             shard: shard.map(|(index, count)| Shard { index, count }),
+            merge: false,
         }
     }
 
@@ -237,6 +267,12 @@ mod tests {
         // The same shard twice: compatible, and a twin.
         assert!(first.compatible_with(&writer(2, "a", Some((1, 2)))));
         assert!(first.twin_of(&writer(2, "a", Some((1, 2)))));
+        // A merge beside shards of its run, not of another, and not beside another merge.
+        let merge = writer(3, "a", None).merging();
+        assert!(merge.compatible_with(&first) && first.compatible_with(&merge));
+        assert!(!merge.compatible_with(&writer(2, "b", Some((1, 2)))));
+        assert!(!merge.compatible_with(&writer(4, "a", None).merging()));
+        assert!(!merge.compatible_with(&whole) && !whole.compatible_with(&merge));
         assert!(!first.compatible_with(&writer(2, "b", Some((2, 2)))));
         assert!(!first.compatible_with(&writer(2, "a", Some((2, 3)))));
     }
