@@ -3,7 +3,8 @@
 # clusters have in common, starting munged and slurmctld as root without systemd, stopping every
 # daemon by its process id, submitting through slurm/submit.sh and comparing a merged folder with
 # a local run. Sourced, not run; the sourcing script sets `dir` (its folder, wiped), `ctld_port`,
-# `slurmd_port`, SLURM_CONF and `munge_socket` first.
+# `slurmd_port`, SLURM_CONF and `munge_socket` first, and may set `extra_auth_info` and
+# `extra_scheduler_parameters` (",key=value..." appended to AuthInfo and SchedulerParameters).
 
 name_of_test=$(basename "$0")
 export MIAC_SLURM_CI_STARTED=${MIAC_SLURM_CI_STARTED:-$(date +%s.%N)}
@@ -26,12 +27,12 @@ installed() {
     done
 }
 
-install_slurm() {
-    local log=$1 made_policy=0 t0
-    if installed; then
-        return 0
-    fi
-    command -v apt-get >/dev/null || skip "Slurm is not installed and there is no apt-get"
+# apt_install LOG PACKAGES...: Debian's packages, with `apt-get update` first only if the install
+# fails without it; skips the test if they do not install.
+apt_install() {
+    local log=$1 made_policy=0 t0 status=0
+    shift
+    command -v apt-get >/dev/null || skip "$* are not installed and there is no apt-get"
     t0=$(date +%s.%N)
     # Package scripts must not start the system's munge and Slurm services.
     if [[ ! -e /usr/sbin/policy-rc.d ]]; then
@@ -39,20 +40,24 @@ install_slurm() {
         chmod 755 /usr/sbin/policy-rc.d
         made_policy=1
     fi
-    local packages=(slurmctld slurmd slurm-client munge) status=0
     export DEBIAN_FRONTEND=noninteractive
     {
-        apt-get install -y --no-install-recommends "${packages[@]}" ||
-            { apt-get update && apt-get install -y --no-install-recommends "${packages[@]}"; }
+        apt-get install -y --no-install-recommends "$@" ||
+            { apt-get update && apt-get install -y --no-install-recommends "$@"; }
     } >"$log" 2>&1 || status=$?
     ((made_policy)) && rm -f /usr/sbin/policy-rc.d
     if ((status)); then
         tail -n 5 "$log" >&2
-        skip "apt-get could not install ${packages[*]} (exit $status, log $log)"
+        skip "apt-get could not install $* (exit $status, log $log)"
     fi
-    installed || skip "apt-get installed ${packages[*]}, but not all of munged, mungekey," \
+    say "installed $* in $(seconds_since "$t0") s"
+}
+
+install_slurm() {
+    installed && return 0
+    apt_install "$1" slurmctld slurmd slurm-client munge
+    installed || skip "apt-get installed Slurm and MUNGE, but not all of munged, mungekey," \
         "slurmctld, slurmd, sbatch, scontrol and sinfo are on PATH ($PATH)"
-    say "installed ${packages[*]} in $(seconds_since "$t0") s"
 }
 
 # A pid is one of this test's daemons only while its command line names this test's folder.
@@ -117,7 +122,7 @@ CommunicationParameters=NoCtldInAddrAny,NoInAddrAny
 SlurmUser=root
 SlurmdUser=root
 AuthType=auth/munge
-AuthInfo=socket=$munge_socket
+AuthInfo=socket=$munge_socket${extra_auth_info:-}
 CredType=cred/munge
 StateSaveLocation=$dir/state
 SlurmctldPidFile=$dir/pids/slurmctld.pid
@@ -132,7 +137,6 @@ SwitchType=switch/none
 SelectType=select/cons_tres
 SelectTypeParameters=CR_CPU
 SchedulerParameters=batch_sched_delay=0${extra_scheduler_parameters:-}
-ReturnToService=2
 SlurmdParameters=config_overrides
 EOF
 }

@@ -30,7 +30,11 @@
 #
 # Beyond what slurm/ci-test.sh lists for a loopback Slurm 22.05:
 #  * a requeued job waits AuthInfo's cred_expire (120 s by default) before it starts again, 10 s
-#    here, and then for a pass of the backfill scheduler (bf_interval, 30 s by default), 1 s here;
+#    here, and then for a scheduler's pass (sched_interval, 60 s by default; bf_interval, 30 s),
+#    1 s here;
+#  * with ReturnToService=2 a node the test set DOWN comes back as soon as anything on it (a
+#    slurmstepd) reports, and gets tasks its dead slurmd never starts; ReturnToService=1 keeps it
+#    DOWN until `scontrol update State=RESUME`;
 #  * without accounting (slurmdbd) there is no sacct; jobcomp/filetxt writes one record per
 #    ended job with the node it ran on, which serves instead.
 set -euo pipefail
@@ -47,9 +51,11 @@ bridge=miac-br
 nodes=(node1 node2)
 seeds=4
 shards=4
-# A requeued job waits for its begin time, then for a scheduler pass: the backfill scheduler's,
-# every bf_interval seconds (30 by default).
-extra_scheduler_parameters=,bf_interval=1
+# A requeued job waits for its begin time, then for a pass of a scheduler: the main one's, every
+# sched_interval seconds (60 by default), or the backfill's, every bf_interval (30).
+extra_scheduler_parameters=,sched_interval=1,bf_interval=1
+# The begin time of a requeued job is cred_expire seconds on (120 by default).
+extra_auth_info=,cred_expire=10
 
 # shellcheck source=slurm/ci-lib.sh
 source slurm/ci-lib.sh
@@ -76,7 +82,7 @@ fi
 
 links=() # the links this test created, deleted at the end
 submitter="" # the pid (and process group) of a submission running in the background
-node_pids=() # "node pid" of each node's first process, its slurmd
+node_pids=() # "node pid" of every slurmd started, a restarted node's latest last
 # $dir/netns/NODE: a bind mount of each node's network namespace, which keeps it (and its veth)
 # until the end, however its processes end, and names it for `-ef`.
 
@@ -113,10 +119,11 @@ write_configuration() {
     local node
     cat >>"$SLURM_CONF" <<EOF
 SlurmctldHost=ctl($subnet.1)
+ReturnToService=1
+SlurmdTimeout=20
 SlurmdSpoolDir=$dir/spool/%n
 SlurmdPidFile=$dir/pids/slurmd-%n.pid
 SlurmdLogFile=$dir/logs/slurmd-%n.log
-AuthInfo=socket=$munge_socket,cred_expire=10
 JobCompType=jobcomp/filetxt
 JobCompLoc=$dir/logs/jobcomp.txt
 EOF
@@ -257,7 +264,11 @@ start_array() {
 # end_array NAME: waits for start_array's submission, which must succeed; sets `job`, the array's
 # id.
 end_array() {
-    local name=$1 status=0
+    local name=$1 status=0 deadline=$(($(date +%s) + 180))
+    while kill -0 "$submitter" 2>/dev/null; do
+        (($(date +%s) < deadline)) || fail "$name: the array and its merge did not end in 180 s"
+        sleep 0.2
+    done
     wait "$submitter" || status=$?
     submitter=""
     ((status == 0)) || {
@@ -377,10 +388,13 @@ if [[ ${1:-} == --in-namespace ]]; then
     run_test
     exit
 fi
-[[ -x $miac ]] || fail "MIAC=$miac is not an executable (cargo test --workspace builds it)"
 [[ $(id -u) == 0 ]] ||
     skip "it starts munged, slurmctld and slurmd and makes network namespaces as root; uid $(id -u)"
-for program in ip unshare nsenter ss mount; do
+[[ -x $miac ]] || fail "MIAC=$miac is not an executable (cargo test --workspace builds it)"
+if ! command -v ip >/dev/null || ! command -v ss >/dev/null; then
+    apt_install "${TMPDIR:-/tmp}/miac-slurm-nodes-apt.log" iproute2
+fi
+for program in ip ss unshare nsenter mount; do
     command -v "$program" >/dev/null || skip "it needs $program (iproute2, util-linux)"
 done
 install_slurm "${TMPDIR:-/tmp}/miac-slurm-nodes-apt.log"

@@ -52,6 +52,7 @@ write_configuration() {
     write_common_configuration
     cat >>"$SLURM_CONF" <<EOF
 SlurmctldHost=localhost(127.0.0.1)
+ReturnToService=2
 SlurmdSpoolDir=$dir/spool
 SlurmdPidFile=$dir/pids/slurmd.pid
 SlurmdLogFile=$dir/logs/slurmd.log
