@@ -130,6 +130,10 @@ impl CostTable {
                     seconds.insert(solver.solver, mean);
                 }
             }
+            // A solver of the cell that did not run does not apply to it: it costs nothing.
+            for solver in &experiment.solvers {
+                seconds.entry(solver.clone()).or_insert(0.0);
+            }
             table.cells.insert(
                 experiment.name.clone(),
                 MeasuredCell {
@@ -246,6 +250,11 @@ mod tests {
         for (_, experiment) in cells {
             let cost = table.cell_cost(&experiment);
             assert!(cost.seconds > 0.0, "{}", experiment.name);
+            // A cell the table has is measured whole, its solvers that do not apply at 0 s; a
+            // cell added since the table was refreshed is estimated.
+            if table.cells.contains_key(&experiment.name) {
+                assert_eq!(cost.estimated, Vec::<String>::new(), "{}", experiment.name);
+            }
         }
     }
 
