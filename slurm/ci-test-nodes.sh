@@ -12,13 +12,17 @@
 #     is marked DOWN, as a health check would. The task must be requeued on node1, the dead
 #     task's writer registration taken over with exactly one `warning:` line, no half-written
 #     (temporary) file left, and the merge must again hold the bytes of the local run.
+#  3. node2 restarted and the array again; node2's task is stopped (a node that hangs), its slurmd
+#     killed and the node marked DOWN; once Slurm's requeued copy runs on node1, the first copy
+#     goes on. Both must end well, the later one saying so in one warning, and the merge must
+#     hold the bytes of the local run: a task that runs twice at once is harmless.
 #
 # The test's own network namespace has only loopback and the bridge 10.81.0.1/24; each node's has
 # loopback and its veth end (node1 10.81.0.11, node2 10.81.0.12). /etc/hosts is a private bind
 # mount in a mount namespace of the test's. Nothing can reach beyond those links. At the end,
-# however the test ends, the daemons are stopped by their process ids, every process left in a
-# node's namespace is killed, the veths and the bridge are deleted, and the namespaces go with
-# their last process.
+# however the test ends, a submission still waiting is ended, the daemons are stopped by their
+# process ids, every process left in a node's namespace is killed, the veths and the bridge are
+# deleted and the mounts undone; the namespaces go with their last process.
 #
 # Where it cannot run (not root, no packages, namespaces not allowed) it says why and exits 77
 # (skipped), never 0; with MIAC_SLURM_REQUIRED=1 it fails then.
