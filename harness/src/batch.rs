@@ -10,6 +10,7 @@ use std::time::Duration;
 
 use thiserror::Error;
 
+use crate::costs::CostTable;
 use crate::experiment::Experiment;
 use crate::fs::{WriteError, remove_stale_temporaries};
 use crate::output;
@@ -154,10 +155,13 @@ pub fn run_batch(
         Part::Whole | Part::Merge => None,
     };
     let description = format!("{program:?} {}", batch.description);
-    let registration =
-        Registration::acquire(batch.out, &Writer::this_process(description, shard), &|w| {
-            eprintln!("warning: {w}")
-        })?;
+    let me = Writer::this_process(description, shard);
+    let me = if part == Part::Merge {
+        me.merging()
+    } else {
+        me
+    };
+    let registration = Registration::acquire(batch.out, &me, &|w| eprintln!("warning: {w}"))?;
     let live = |tag: &str| registration.live_writers().contains(tag);
     remove_stale_temporaries(batch.out, &live)?;
     let open = |experiment: &Experiment| {
@@ -175,6 +179,9 @@ pub fn run_batch(
         if !missing.is_empty() {
             return Err(BatchError::Incomplete { missing, stale });
         }
+    }
+    if shard.is_some() {
+        note_estimated_costs(&batch.experiments);
     }
     let shard_seeds = shard.map(|s| s.seeds_of(&batch.experiments.iter().collect::<Vec<_>>()));
     let mut cells = Vec::with_capacity(batch.experiments.len());
@@ -203,6 +210,25 @@ pub fn run_batch(
         cells.push(cell);
     }
     Ok(cells)
+}
+
+/// One `note:` line on stderr if the shards' split estimates the cost of some cells' seeds, which
+/// the shipped table (harness/experiments/costs.toml) has not measured.
+fn note_estimated_costs(experiments: &[Experiment]) {
+    let estimated: Vec<&str> = experiments
+        .iter()
+        .filter(|e| !CostTable::shipped().cell_cost(e).estimated.is_empty())
+        .map(|e| e.name.as_str())
+        .collect();
+    if !estimated.is_empty() {
+        eprintln!(
+            "note: harness/experiments/costs.toml has not measured {} of the {} cells ({}); the \
+             shards' split estimates their cost from their size (`miac costs` refreshes the table)",
+            estimated.len(),
+            experiments.len(),
+            estimated.join(", ")
+        );
+    }
 }
 
 /// `cell · solver · seed` of every unit of `experiment` that `store` lacks, for the solvers that

@@ -22,9 +22,10 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use crate::batch::{Part, Totals};
+use crate::costs::{CostTable, CostsError};
 use crate::experiment::{ConfigError, LoadError, load_experiment};
 use crate::fixtures::{self, FixtureError};
-use crate::fs::WriteError;
+use crate::fs::{self, WriteError};
 use crate::output;
 use crate::paper::{self, ReproduceError, ReproduceOptions};
 use crate::record::{self, RecordOptions, Recordings, SeedList};
@@ -32,7 +33,7 @@ use crate::registry::Registry;
 use crate::run::{
     BothObservers, NoObservers, NoStore, ObserveRuns, RunError, RunOptions, run_observed,
 };
-use crate::shards::{Shard, ShardError};
+use crate::shards::{self, Shard, ShardError};
 use crate::sweep::{self, SweepError, SweepOptions};
 use crate::trajectories::Trajectories;
 use crate::writers::{Registration, Writer, WritersError};
@@ -67,6 +68,10 @@ enum Command {
     Sweep(SweepCommand),
     /// Recomputes the golden fixtures and lists every value that moved; --write replaces them.
     Fixtures(FixturesCommand),
+    /// Measures the cost of a seed of each cell of `reproduce` from the timings.json files of a
+    /// reproduction, prints the table (--write: into EXPERIMENTS/costs.toml, which the shards'
+    /// split uses after a rebuild) and how evenly it and the size alone split the measured work.
+    Costs(CostsCommand),
     /// Prints the command that opens a recording in the Rerun viewer.
     View {
         /// A recording written by `--record`.
@@ -168,6 +173,30 @@ struct FixturesCommand {
     fixtures: PathBuf,
 }
 
+#[derive(Args)]
+struct CostsCommand {
+    /// The output folder of `miac reproduce` (without --shard) whose timings are measured.
+    #[arg(long, default_value = "results")]
+    results: PathBuf,
+    /// The seeds that reproduction ran, 0..N of every cell.
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
+    seeds: Option<u32>,
+    /// Folder of the experiment files.
+    #[arg(long, default_value = "harness/experiments")]
+    experiments: PathBuf,
+    /// Writes the table into EXPERIMENTS/costs.toml instead of printing it.
+    #[arg(long)]
+    write: bool,
+    /// Shard counts at which to compare the splits.
+    #[arg(
+        long,
+        value_name = "LIST",
+        value_delimiter = ',',
+        default_value = "8,32,128"
+    )]
+    balance: Vec<u32>,
+}
+
 /// How the rollouts of a command run: `--threads`, and a progress bar on a terminal.
 #[derive(Args)]
 struct ThreadArgs {
@@ -219,6 +248,8 @@ impl RecordArgs {
 enum CliError {
     #[error(transparent)]
     Load(#[from] LoadError),
+    #[error(transparent)]
+    Costs(#[from] CostsError),
     #[error(transparent)]
     Config(#[from] ConfigError),
     #[error(transparent)]
@@ -310,6 +341,7 @@ fn execute(command: Command, registry: &Registry) -> Result<(), CliError> {
         Command::Merge(command) => merge(command, registry),
         Command::Sweep(command) => sweep(command, registry),
         Command::Fixtures(command) => fixtures(command, registry),
+        Command::Costs(command) => costs(command, registry),
         Command::View { file } => view(&file),
     }
 }
@@ -509,6 +541,64 @@ fn print_recordings(recordings: Option<&Recordings>) {
             recordings.options().dir.display()
         );
     }
+}
+
+/// `miac costs`: the measured table, and the busiest shard's excess over the mean of the
+/// measured work when the split weighs seeds by their size alone and by the shipped table.
+fn costs(command: CostsCommand, registry: &Registry) -> Result<(), CliError> {
+    let CostsCommand {
+        results,
+        seeds,
+        experiments,
+        write,
+        balance,
+    } = command;
+    let cells: Vec<_> = paper::load_cells(&experiments, registry, seeds)?
+        .into_iter()
+        .map(|(_, e)| e)
+        .collect();
+    let (measured, seconds) = CostTable::measure(&results, &cells)?;
+    let file = experiments.join("costs.toml");
+    if write {
+        fs::write_atomic(&file, measured.to_toml().as_bytes()).map_err(|source| WriteError {
+            path: file.clone(),
+            source,
+        })?;
+        println!(
+            "Wrote {}; rebuild miac for the shards to use it.",
+            file.display()
+        );
+    } else {
+        print!("{}", measured.to_toml());
+    }
+    // Each seed at its cell's mean: the work a split by cell can balance, without the seeds'
+    // own spread.
+    let means: Vec<Vec<f64>> = seconds
+        .iter()
+        .map(|seeds| vec![seeds.iter().sum::<f64>() / seeds.len().max(1) as f64; seeds.len()])
+        .collect();
+    let cells: Vec<&_> = cells.iter().collect();
+    println!(
+        "\nThe busiest shard's excess over the mean shard's planning seconds in {}, each seed at \
+         its cell's mean (expected) or at its own time (measured), when the split weighs seeds by \
+         their size alone or by the shipped table:\n\n\
+         | shards | by size, expected | by size, measured | by the table, expected | by the \
+         table, measured |\n|---|---|---|---|---|",
+        results.display()
+    );
+    for &count in balance.iter().filter(|&&count| count > 0) {
+        let excess = |cost: &dyn Fn(&_) -> u64, seconds: &[Vec<f64>]| {
+            100.0 * shards::busiest_excess(count, &cells, cost, seconds)
+        };
+        println!(
+            "| {count} | {:.1}% | {:.1}% | {:.1}% | {:.1}% |",
+            excess(&shards::size_cost, &means),
+            excess(&shards::size_cost, &seconds),
+            excess(&shards::expected_cost, &means),
+            excess(&shards::expected_cost, &seconds),
+        );
+    }
+    Ok(())
 }
 
 /// Prints `rerun FILE`, quoted for a POSIX shell; says how to get the viewer if it is missing.

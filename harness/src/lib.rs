@@ -50,6 +50,7 @@ pub mod prelude {
 pub mod batch;
 #[cfg(feature = "record")]
 pub mod cli;
+pub mod costs;
 pub mod experiment;
 pub mod figures;
 pub mod fixtures;

@@ -4,7 +4,9 @@
 //! start, with one error that names the other writer, while a writer it is not compatible with
 //! holds its registration; a registration whose lock is free belonged to a run that died, and is
 //! taken over with a warning. Only shards of the same run are compatible: they write disjoint
-//! per-seed files. Registering and checking happen under a short lock on `.writers/.lock`, so two
+//! per-seed files, or, two copies of one shard (a requeued task whose first copy still runs), the
+//! same files with the same bytes, which is said with a warning; and the merge of a run may run
+//! beside its shards, whose files it only reads. Registering and checking happen under a short lock on `.writers/.lock`, so two
 //! runs that start at once cannot both miss each other.
 //!
 //! The locks are advisory `flock` locks (`std::fs::File::lock`). On a local file system they are
@@ -33,6 +35,9 @@ pub struct Writer {
     /// What the writer computes; shards of one run share it.
     pub run: String,
     pub shard: Option<Shard>,
+    /// A merge of the run's shards: it reads their per-seed files and writes the result files.
+    #[serde(default)]
+    pub merge: bool,
 }
 
 impl Writer {
@@ -45,6 +50,15 @@ impl Writer {
             command: std::env::args().collect::<Vec<_>>().join(" "),
             run,
             shard,
+            merge: false,
+        }
+    }
+
+    /// This writer as the merge of its run's shards.
+    pub fn merging(self) -> Self {
+        Self {
+            merge: true,
+            ..self
         }
     }
 
@@ -52,14 +66,25 @@ impl Writer {
         format!("{}.{}", self.host, self.pid)
     }
 
-    /// Shards of the same run, with different indices, may write one folder together.
+    /// Shards of the same run may write one folder together, the same shard twice included (a
+    /// task Slurm requeued while its first copy still runs): both write the same per-seed files,
+    /// byte for byte, each through a temporary file of its own renamed over the target.
+    /// A merge may run beside shards of its run, whose files it only reads: a shard that still
+    /// runs once the merge has found every file present (a requeued task's first copy) writes
+    /// them again with the same bytes.
     fn compatible_with(&self, other: &Writer) -> bool {
-        match (self.shard, other.shard) {
-            (Some(mine), Some(theirs)) => {
-                self.run == other.run && mine.count == theirs.count && mine.index != theirs.index
+        self.run == other.run
+            && match (self.shard, other.shard) {
+                (Some(mine), Some(theirs)) => mine.count == theirs.count,
+                (Some(_), None) => other.merge,
+                (None, Some(_)) => self.merge,
+                (None, None) => false,
             }
-            _ => false,
-        }
+    }
+
+    /// Whether `other` is this very shard of this run, running in another process.
+    fn twin_of(&self, other: &Writer) -> bool {
+        self.compatible_with(other) && self.shard == other.shard
     }
 }
 
@@ -104,6 +129,26 @@ impl Registration {
                         dir: folder.to_owned(),
                         other,
                     });
+                }
+                if me.twin_of(&other) {
+                    warn(&format!(
+                        "{}: shard {} of this run is running twice, here and as pid {} on host \
+                         {} (a requeued task whose first copy still runs?); both write the same \
+                         per-seed files, byte for byte",
+                        folder.display(),
+                        other.shard.map(|s| s.to_string()).unwrap_or_default(),
+                        other.pid,
+                        other.host
+                    ));
+                } else if me.merge {
+                    warn(&format!(
+                        "{}: shard {} of this run still runs as pid {} on host {}; the merge \
+                         reads what the shards have written and lists what is missing",
+                        folder.display(),
+                        other.shard.map(|s| s.to_string()).unwrap_or_default(),
+                        other.pid,
+                        other.host
+                    ));
                 }
             } else {
                 warn(&format!(
@@ -189,6 +234,7 @@ fn registrations(dir: &Path) -> io::Result<Vec<(PathBuf, Writer, bool)>> {
             command: format!("unreadable registration {name}"),
             run: String::new(),
             shard: None,
+            merge: false,
         });
         found.push((path, writer, alive));
     }
@@ -206,17 +252,27 @@ mod tests {
             command: "miac".into(),
             run: run.into(),
             shard: shard.map(|(index, count)| Shard { index, count }),
+            merge: false,
         }
     }
 
     #[test]
-    fn only_other_shards_of_the_same_run_are_compatible() {
+    fn only_shards_of_the_same_run_are_compatible() {
         let whole = writer(1, "a", None);
         assert!(!whole.compatible_with(&writer(2, "a", None)));
         assert!(!whole.compatible_with(&writer(2, "a", Some((1, 2)))));
         let first = writer(1, "a", Some((1, 2)));
         assert!(first.compatible_with(&writer(2, "a", Some((2, 2)))));
-        assert!(!first.compatible_with(&writer(2, "a", Some((1, 2)))));
+        assert!(!first.twin_of(&writer(2, "a", Some((2, 2)))));
+        // The same shard twice: compatible, and a twin.
+        assert!(first.compatible_with(&writer(2, "a", Some((1, 2)))));
+        assert!(first.twin_of(&writer(2, "a", Some((1, 2)))));
+        // A merge beside shards of its run, not of another, and not beside another merge.
+        let merge = writer(3, "a", None).merging();
+        assert!(merge.compatible_with(&first) && first.compatible_with(&merge));
+        assert!(!merge.compatible_with(&writer(2, "b", Some((1, 2)))));
+        assert!(!merge.compatible_with(&writer(4, "a", None).merging()));
+        assert!(!merge.compatible_with(&whole) && !whole.compatible_with(&merge));
         assert!(!first.compatible_with(&writer(2, "b", Some((2, 2)))));
         assert!(!first.compatible_with(&writer(2, "a", Some((2, 3)))));
     }
