@@ -43,7 +43,9 @@ pub struct Outcome {
     pub failure: Option<(usize, EstimatorError)>,
 }
 
-/// Runs `steps` steps of plan → true step with noise → observation → estimator update.
+/// Runs `steps` steps of plan → true step with noise → observation → estimator update. The
+/// harness's rollout (`harness::rollout`) sits above `solvers` and cannot serve its tests, so
+/// they keep one loop of their own, [`rollout_observed`], here without an observer.
 pub fn rollout(
     plant: &dyn Plant,
     planner: &mut dyn Planner,
