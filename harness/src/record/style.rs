@@ -1,8 +1,8 @@
 //! The styling of a recording, static, logged once per entity when the seed's recording closes:
 //! then it is known which solvers applied, and each gets the colour the SVG plots give it
-//! (`harness/src/palette.rs`, in the experiment's order of the solvers that apply). Series that every solver shares (the true
-//! parameter, the input bounds) carry the same name and colour, so a plot's legend lists them
-//! once.
+//! (`crate::figures::solver_colour`, in the experiment's order of the solvers that apply). Series
+//! that every solver shares (the true parameter, the input bounds) carry the same name and
+//! colour, so a plot's legend lists them once.
 
 use plotters::style::RGBColor;
 use rerun::archetypes::{Boxes2D, LineStrips2D, SeriesLines, TextDocument};
@@ -72,80 +72,146 @@ pub(super) fn log_solver_style(
     summary: &Summary,
     pen: Pen,
 ) {
-    let paths = Paths::new(&summary.name, layout);
-    let solver = summary.name.as_str();
-    let fixed = TimePoint::default();
-    let lines = |path: &EntityPath, series: &[Line]| {
+    let style = SolverStyle {
+        stream,
+        layout,
+        paths: Paths::new(&summary.name, layout),
+        solver: &summary.name,
+        pen,
+    };
+    style.states();
+    style.parameters();
+    style.scores(summary);
+    style.horizons(summary);
+    style.drawing();
+}
+
+/// What the styling of one solver's entities writes with: its stream, its paths and its pen.
+struct SolverStyle<'a> {
+    stream: &'a RecordingStream,
+    layout: &'a Layout,
+    paths: Paths,
+    solver: &'a str,
+    pen: Pen,
+}
+
+impl SolverStyle<'_> {
+    fn row(&self, path: &EntityPath, style: &impl rerun::AsComponents) {
+        row(self.stream, path, &TimePoint::default(), style);
+    }
+
+    /// The series of `path`, in the order its scalars are logged.
+    fn lines(&self, path: &EntityPath, series: &[Line]) {
         let style = SeriesLines::new()
             .with_colors(series.iter().map(|s| s.0))
             .with_widths(series.iter().map(|s| s.1))
             .with_names(series.iter().map(|s| s.2.clone()));
-        row(stream, path, &fixed, &style);
-    };
-    let line = |path: &EntityPath| lines(path, &[Line(pen.full(), pen.width, solver.to_owned())]);
-    let labels = &layout.labels;
-    let band = format!("{solver} ± 2σ");
-    // States: each solver's own truth in its colour, its belief fainter. Rerun 0.36 has no dashed
-    // series lines.
-    for path in paths.states(layout) {
-        lines(
-            path,
-            &[
-                Line(pen.full(), pen.width, format!("{solver} true")),
-                Line(pen.faded(BELIEF_ALPHA), WIDTH, format!("{solver} mean")),
-                Line(pen.faded(BAND_ALPHA), 1.0, band.clone()),
-                Line(pen.faded(BAND_ALPHA), 1.0, band.clone()),
-            ],
-        );
+        self.row(path, &style);
     }
-    // Parameters: one truth for every solver (common random numbers), the estimates in colour.
-    for (path, (_, name)) in paths.thetas(layout).iter().zip(&labels.thetas) {
-        lines(
-            path,
-            &[
-                Line(TRUTH.into(), 1.5, format!("true {name}")),
-                Line(pen.full(), pen.width, solver.to_owned()),
-                Line(pen.faded(BAND_ALPHA), 1.0, band.clone()),
-                Line(pen.faded(BAND_ALPHA), 1.0, band.clone()),
-            ],
-        );
+
+    /// One series in the solver's colour, named after it.
+    fn line(&self, path: &EntityPath) {
+        let pen = self.pen;
+        self.lines(path, &[Line(pen.full(), pen.width, self.solver.to_owned())]);
     }
-    line(&paths.theta_trace);
-    if summary.log_p {
-        line(&paths.log_p);
+
+    /// The two edges of the solver's ±2σ band.
+    fn band(&self) -> [Line; 2] {
+        let band = format!("{} ± 2σ", self.solver);
+        let edge = || Line(self.pen.faded(BAND_ALPHA), 1.0, band.clone());
+        [edge(), edge()]
     }
-    if summary.steps > 0 {
-        for path in &paths.inputs {
-            lines(
+
+    /// States: each solver's own truth in its colour, its belief fainter. Rerun 0.36 has no
+    /// dashed series lines.
+    fn states(&self) {
+        let (pen, solver) = (self.pen, self.solver);
+        for path in self.paths.states(self.layout) {
+            let [lower, upper] = self.band();
+            self.lines(
                 path,
                 &[
-                    Line(pen.full(), pen.width, solver.to_owned()),
+                    Line(pen.full(), pen.width, format!("{solver} true")),
+                    Line(pen.faded(BELIEF_ALPHA), WIDTH, format!("{solver} mean")),
+                    lower,
+                    upper,
+                ],
+            );
+        }
+    }
+
+    /// Parameters: one truth for every solver (common random numbers), the estimates in colour.
+    fn parameters(&self) {
+        let pen = self.pen;
+        let names = &self.layout.labels.thetas;
+        for (path, (_, name)) in self.paths.thetas(self.layout).iter().zip(names) {
+            let [lower, upper] = self.band();
+            self.lines(
+                path,
+                &[
+                    Line(TRUTH.into(), 1.5, format!("true {name}")),
+                    Line(pen.full(), pen.width, self.solver.to_owned()),
+                    lower,
+                    upper,
+                ],
+            );
+        }
+    }
+
+    /// `tr(Σθθ)`, `log p(θ̂)` where recorded and, once a step was, the inputs with their bounds,
+    /// the planner's iterations and, for MIAC, the stage cost and the success.
+    fn scores(&self, summary: &Summary) {
+        let paths = &self.paths;
+        self.line(&paths.theta_trace);
+        if summary.log_p {
+            self.line(&paths.log_p);
+        }
+        if summary.steps == 0 {
+            return;
+        }
+        for path in &paths.inputs {
+            self.lines(
+                path,
+                &[
+                    Line(self.pen.full(), self.pen.width, self.solver.to_owned()),
                     Line(BOUND.into(), 1.0, "lower bound".to_owned()),
                     Line(BOUND.into(), 1.0, "upper bound".to_owned()),
                 ],
             );
         }
-        line(&paths.iterations);
-        if layout.miac.is_some() {
-            line(&paths.stage_cost);
-            line(&paths.success);
+        self.line(&paths.iterations);
+        if self.layout.miac.is_some() {
+            self.line(&paths.stage_cost);
+            self.line(&paths.success);
         }
     }
-    let strips = |path: &EntityPath, names: &[(String, String)]| {
-        let style = strip_style(pen.full(), 1.5).with_labels(names.iter().map(|(_, n)| n.clone()));
-        row(stream, path, &fixed, &style);
-    };
-    if summary.predicted_means {
-        strips(&paths.predicted_states, &labels.states);
-        strips(&paths.predicted_thetas, &labels.thetas);
+
+    /// The predicted horizons' strips, one label per quantity.
+    fn horizons(&self, summary: &Summary) {
+        let strips = |path: &EntityPath, names: &[(String, String)]| {
+            let style = strip_style(self.pen.full(), 1.5)
+                .with_labels(names.iter().map(|(_, n)| n.clone()));
+            self.row(path, &style);
+        };
+        let (paths, labels) = (&self.paths, &self.layout.labels);
+        if summary.predicted_means {
+            strips(&paths.predicted_states, &labels.states);
+            strips(&paths.predicted_thetas, &labels.thetas);
+        }
+        if summary.predicted_trace {
+            strips(
+                &paths.predicted_trace,
+                &[(String::new(), "tr(Σθθ)".to_owned())],
+            );
+        }
     }
-    if summary.predicted_trace {
-        strips(
-            &paths.predicted_trace,
-            &[(String::new(), "tr(Σθθ)".to_owned())],
-        );
-    }
-    if let Some(drawing) = &paths.drawing {
+
+    /// The plant's drawing: the truth in full colour, the belief fainter, the track grey.
+    fn drawing(&self) {
+        let Some(drawing) = &self.paths.drawing else {
+            return;
+        };
+        let pen = self.pen;
         for (boxes, lines, colour) in [
             (&drawing.true_boxes, &drawing.true_lines, pen.full()),
             (
@@ -154,19 +220,14 @@ pub(super) fn log_solver_style(
                 pen.faded(BELIEF_ALPHA),
             ),
         ] {
-            row(
-                stream,
-                boxes,
-                &fixed,
-                &Boxes2D::update_fields().with_colors([colour]),
-            );
-            row(stream, lines, &fixed, &strip_style(colour, 3.0));
+            self.row(boxes, &Boxes2D::update_fields().with_colors([colour]));
+            self.row(lines, &strip_style(colour, 3.0));
         }
         // The window (first strip) unseen, the track and its ticks after it in grey: a colour
         // list shorter than the strips repeats its last entry.
         let unseen = Color::from_unmultiplied_rgba(0, 0, 0, 0);
         let track = strip_style(TRACK.into(), 1.0).with_colors([unseen, TRACK.into()]);
-        row(stream, &drawing.track, &fixed, &track);
+        self.row(&drawing.track, &track);
     }
 }
 
