@@ -144,10 +144,15 @@ enum Command {
         #[arg(long, default_value = "fixtures")]
         fixtures: PathBuf,
     },
-    /// Prints the command that opens a recording in the Rerun viewer.
+    /// Opens recordings in the Rerun viewer (`rerun` on PATH), on their cell's layout (the
+    /// `<name>.rbl` written beside them).
     View {
-        /// A recording written by `--record`.
-        file: PathBuf,
+        /// Recordings written by `--record` (.rrd), folders of them, or blueprint files (.rbl).
+        #[arg(required = true)]
+        paths: Vec<PathBuf>,
+        /// Prints the viewer's command instead of running it.
+        #[arg(long)]
+        print: bool,
     },
 }
 
@@ -194,8 +199,8 @@ enum CliError {
          --write`"
     )]
     FixturesMoved(usize),
-    #[error("{path}: {problem}")]
-    View { path: PathBuf, problem: String },
+    #[error(transparent)]
+    View(#[from] record::ViewError),
 }
 
 /// Parses the command line and runs the command with `registry`'s solvers; the exit code is 0, 1
@@ -395,7 +400,7 @@ fn execute(command: Command, registry: &Registry) -> Result<(), CliError> {
                 println!("Every fixture in {}/ matches.", fixtures.display());
             }
         }
-        Command::View { file } => view(&file)?,
+        Command::View { paths, print } => view(&paths, print)?,
     }
     Ok(())
 }
@@ -423,40 +428,43 @@ fn print_reproduction(done: &paper::Reproduction, options: &ReproduceOptions) {
 
 fn print_recordings(recordings: Option<&Recordings>) {
     if let Some(recordings) = recordings {
+        if let Some(warning) = recordings.unmatched_seeds() {
+            eprintln!("warning: {warning}");
+        }
+        let (program, dir) = (program_name(), recordings.options().dir.display());
         println!(
-            "{} recordings in {}/; open one with `miac view FILE`",
+            "{} recordings in {dir}/; open them with `{program} view {dir}`, or one with \
+             `{program} view FILE`",
             recordings.report().files.len(),
-            recordings.options().dir.display()
         );
     }
 }
 
-/// Prints `rerun FILE`, quoted for a POSIX shell; says how to get the viewer if it is missing.
-fn view(file: &Path) -> Result<(), CliError> {
-    if !file.is_file() {
-        return Err(CliError::View {
-            path: file.to_owned(),
-            problem: "no such file".into(),
-        });
+/// The name this binary was started under: `miac`, or an outside crate's own binary.
+fn program_name() -> String {
+    let first = std::env::args_os().next().map(PathBuf::from);
+    let name = first.as_deref().and_then(Path::file_name);
+    let name = name.map(|n| n.to_string_lossy().into_owned());
+    match name {
+        Some(name) => name
+            .strip_suffix(std::env::consts::EXE_SUFFIX)
+            .unwrap_or(&name)
+            .to_owned(),
+        None => "miac".to_owned(),
     }
-    if let Err(problem) = record::has_footer(file) {
-        eprintln!("warning: {}: {problem}", file.display());
+}
+
+/// Opens `paths` in the viewer on PATH, or prints the viewer's command (`print`).
+fn view(paths: &[PathBuf], print: bool) -> Result<(), CliError> {
+    let files = record::viewer_files(paths, &|w| eprintln!("warning: {w}"))?;
+    let viewer = record::find_viewer();
+    if print {
+        println!("{}", record::shell_command(&files));
+        if viewer.is_none() {
+            eprintln!("warning: {}", record::ViewError::NoViewer);
+        }
+        return Ok(());
     }
-    let path = file.display().to_string();
-    let plain = |c: char| c.is_ascii_alphanumeric() || "/._-+,:=@".contains(c);
-    let quoted = if path.chars().all(plain) {
-        path
-    } else {
-        format!("'{}'", path.replace('\'', r"'\''"))
-    };
-    println!("rerun {quoted}");
-    let on_path = std::env::var_os("PATH")
-        .is_some_and(|paths| std::env::split_paths(&paths).any(|dir| dir.join("rerun").is_file()));
-    if !on_path {
-        eprintln!(
-            "the viewer is not on PATH; install it with `pip install rerun-sdk=={}`",
-            record::VIEWER_VERSION
-        );
-    }
-    Ok(())
+    let viewer = viewer.ok_or(record::ViewError::NoViewer)?;
+    Ok(record::open_in_viewer(&viewer, &files)?)
 }

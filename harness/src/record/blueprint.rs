@@ -1,4 +1,5 @@
-//! The layout a recording opens on (docs/design.md, "Recordings"): each quantity in one
+//! The layout the recordings of an experiment open on, written once beside them as a blueprint
+//! file (docs/design.md, "Recordings"): each quantity in one
 //! time-series view with every solver overlaid, each solver's cart-pole in a 2-D view of its own,
 //! the plans' horizons in views of their own, the experiment and each solver's status at the
 //! side, the time panel on `step`. A view names each entity it shows (the viewer's path filters
@@ -6,6 +7,7 @@
 //! The plots carry no legend: the colours are the same in every view, and `/status` is their key.
 
 use std::cell::RefCell;
+use std::path::Path;
 
 use rerun::blueprint::components::{PanelState, PlayState};
 use rerun::blueprint::{
@@ -15,7 +17,7 @@ use rerun::blueprint::{
 use rerun::external::re_log_types::BlueprintActivationCommand;
 use rerun::external::re_sdk_types::blueprint::archetypes::PlotLegend;
 use rerun::log::LogMsg;
-use rerun::sink::MemorySinkStorage;
+use rerun::sink::{FileSink, LogSink, MemorySinkStorage};
 use rerun::{ApplicationId, EntityPath, RecordingStream, RecordingStreamBuilder};
 
 use super::layout::{Layout, Paths, Summary};
@@ -170,7 +172,7 @@ pub(super) struct Dashboard {
     plots: Vec<EntityPath>,
 }
 
-/// A blueprint as the messages that write it into a recording, and the command that activates it.
+/// A blueprint as the messages that write it, and the command that activates it.
 #[derive(Clone)]
 pub(super) struct BlueprintMessages {
     messages: Vec<LogMsg>,
@@ -178,10 +180,15 @@ pub(super) struct BlueprintMessages {
 }
 
 impl BlueprintMessages {
-    /// Writes the blueprint into `stream` as its active layout, as
-    /// `RecordingStreamBuilder::with_blueprint` does.
-    pub(super) fn send(&self, stream: &RecordingStream) {
-        stream.send_blueprint(self.messages.clone(), self.activation.clone());
+    /// Writes the blueprint to `path` as a blueprint file (`.rbl`: an RRD stream of the one
+    /// blueprint store) that the viewer opens beside the recordings of its application and
+    /// makes their active and default layout.
+    pub(super) fn save(&self, path: &Path) -> Result<(), String> {
+        let sink = FileSink::new(path).map_err(|e| e.to_string())?;
+        sink.send_blueprint(self.messages.clone(), self.activation.clone());
+        // Joins the file writer, which writes the footer.
+        drop(sink);
+        Ok(())
     }
 }
 

@@ -202,6 +202,24 @@ pub(super) struct Summary {
 /// What of a [`Summary`] the views follow: seeds whose solvers leave the same share a layout.
 pub(super) type Shown = (String, bool, bool, bool, bool, bool);
 
+/// The solvers of every seed in `seeds`, each as what it left on any of them, in the
+/// experiment's order: the one layout of the experiment's recordings. A solver that failed
+/// before its first step on one seed keeps its views from the others.
+pub(super) fn merged<'s>(
+    seeds: impl IntoIterator<Item = &'s Summary>,
+    layout: &Layout,
+) -> Vec<Summary> {
+    let mut solvers: Vec<Summary> = Vec::new();
+    for summary in seeds {
+        match solvers.iter_mut().find(|s| s.name == summary.name) {
+            Some(solver) => solver.merge(summary),
+            None => solvers.push(summary.clone()),
+        }
+    }
+    solvers.sort_by(|a, b| (a.order(layout), &a.name).cmp(&(b.order(layout), &b.name)));
+    solvers
+}
+
 impl Summary {
     pub(super) fn shown(&self) -> Shown {
         (
@@ -224,6 +242,16 @@ impl Summary {
             predicted_trace: false,
             status: String::new(),
         }
+    }
+
+    /// What `self` or `other`, the same solver on another seed, left: a view is laid out if
+    /// either seed fills it.
+    fn merge(&mut self, other: &Summary) {
+        self.applied |= other.applied;
+        self.steps = self.steps.max(other.steps);
+        self.log_p |= other.log_p;
+        self.predicted_means |= other.predicted_means;
+        self.predicted_trace |= other.predicted_trace;
     }
 
     /// Where the solver stands among the experiment's: its views come in this order.

@@ -1,39 +1,52 @@
 //! Rerun recordings of rollouts, streamed while they run: one `.rrd` file per cell and seed, with
 //! every solver of the seed in its own entity subtree, so solvers are compared on the same truth
-//! and noise (docs/spec.md §5), and a blueprint that opens the file on that comparison. A
-//! [`Recorder`] is a [`RunObserver`]; docs/design.md lists the entity paths and the views. Behind
-//! the `record` feature, as the only part of the harness that needs `rerun`.
+//! and noise (docs/spec.md §5), and beside them one blueprint file per cell (`<name>.rbl`) that
+//! opens its recordings on that comparison (`miac view`). A [`Recorder`] is a [`RunObserver`];
+//! docs/design.md lists the entity paths and the views. Behind the `record` feature, as the only
+//! part of the harness that needs `rerun`.
 
 mod blueprint;
 mod layout;
 mod seed_list;
 mod solver;
 mod style;
+mod view;
 
 use std::io::{Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
 use std::sync::{Mutex, OnceLock};
+use std::time::Duration;
 
 use rerun::archetypes::TextDocument;
-use rerun::external::re_log_encoding::{Decodable, StreamFooter};
+use rerun::external::re_log_encoding::{Decodable, DecoderApp, StreamFooter};
+use rerun::log::{Chunk, ChunkBatcherConfig, LogMsg};
+use rerun::sink::{FileSink, FileSinkOptions};
 use rerun::{
     ApplicationId, EntityPath, EntityPathPart, RecordingStream, RecordingStreamBuilder, TimePoint,
 };
 
 pub use seed_list::{SeedList, SeedListError};
 pub use solver::SolverRecorder;
+pub use view::{ViewError, find_viewer, open_in_viewer, shell_command, viewer_files};
 
 use crate::experiment::Experiment;
 use crate::rollout::RolloutObserver;
 use crate::run::{Interest, ObserveRuns, RunObserver, SeedObserver, Warn};
 use crate::streams::Seed;
-use blueprint::BlueprintMessages;
 use layout::{Layout, Shown, Summary};
 use style::Pen;
 
 /// The viewer that reads these files: `pip install rerun-sdk==0.36.3` (the `rerun` crate's
 /// version; older viewers cannot open newer files).
 pub const VIEWER_VERSION: &str = "0.36.3";
+
+/// A seed's rows stay in memory until its recording closes (or 2 MiB gathered), so each entity
+/// is one chunk instead of one per 200 ms of the run: the default's chunk headers were most of a
+/// recording's bytes, and how it is chunked no longer depends on the machine's speed.
+const BATCHING: ChunkBatcherConfig = ChunkBatcherConfig {
+    flush_tick: Duration::MAX,
+    ..ChunkBatcherConfig::DEFAULT
+};
 
 /// What to record.
 #[derive(Debug, Clone)]
@@ -48,6 +61,8 @@ pub struct RecordOptions {
 pub struct Recordings {
     options: RecordOptions,
     report: Mutex<RecordingReport>,
+    /// The most seeds any run had: a selected seed from there on was in no run.
+    most_seeds: Mutex<Option<u32>>,
 }
 
 impl Recordings {
@@ -55,7 +70,26 @@ impl Recordings {
         Self {
             options,
             report: Mutex::new(RecordingReport::default()),
+            most_seeds: Mutex::new(None),
         }
+    }
+
+    /// What to say when `--record-seeds` selected seeds that none of the runs had, and that
+    /// were therefore not recorded (`--record-seeds 5` with `--seeds 2`).
+    pub fn unmatched_seeds(&self) -> Option<String> {
+        let seeds = self.options.seeds.as_ref()?;
+        let most = (*self.most_seeds.lock().unwrap_or_else(|e| e.into_inner()))?;
+        let beyond: Vec<u32> = seeds.iter().filter(|&s| s >= most).collect();
+        let (first, last) = (beyond.first()?, beyond.last()?);
+        let names = match beyond.len() {
+            1 => format!("seed {first} is"),
+            n => format!("{n} seeds ({first} to {last}) are"),
+        };
+        Some(format!(
+            "--record-seeds {seeds}: {names} in no run (the runs had seeds 0 to {}), so not \
+             recorded",
+            most - 1
+        ))
     }
 
     pub fn options(&self) -> &RecordOptions {
@@ -73,6 +107,9 @@ impl Recordings {
 
 impl ObserveRuns for Recordings {
     fn observing(&self, experiment: &Experiment, run: &mut dyn FnMut(Option<&dyn RunObserver>)) {
+        let mut most = self.most_seeds.lock().unwrap_or_else(|e| e.into_inner());
+        *most = Some(most.map_or(experiment.seeds, |m| m.max(experiment.seeds)));
+        drop(most);
         if self.report().stopped.is_some() {
             return run(None);
         }
@@ -102,8 +139,9 @@ pub struct Recorder<'a> {
     /// under it, so the seeds of a cell share theirs and cells opened together keep their own.
     application: ApplicationId,
     layout: Layout,
-    /// Each layout made so far, by what the solvers left.
-    blueprints: Mutex<Vec<(Vec<Shown>, BlueprintMessages)>>,
+    /// What the solvers of the seeds closed so far left, merged (`layout::merged`), once it is
+    /// laid out in the blueprint file.
+    laid_out: Mutex<Vec<Summary>>,
     files: Mutex<Vec<(Seed, PathBuf)>>,
     stopped: OnceLock<String>,
 }
@@ -115,7 +153,7 @@ impl<'a> Recorder<'a> {
             options,
             application: ApplicationId::new_or_unknown(&experiment.name),
             layout: Layout::of(experiment),
-            blueprints: Mutex::new(Vec::new()),
+            laid_out: Mutex::new(Vec::new()),
             files: Mutex::new(Vec::new()),
             stopped: OnceLock::new(),
         }
@@ -126,6 +164,11 @@ impl<'a> Recorder<'a> {
         self.options
             .dir
             .join(format!("{}-seed-{}.rrd", self.experiment.name, seed.0))
+    }
+
+    /// The blueprint file of the run's recordings: the layout of every seed this run recorded.
+    pub fn blueprint_path(&self) -> PathBuf {
+        self.options.dir.join(view::blueprint_name(&self.experiment.name))
     }
 
     /// Whether `seed` is to be recorded: it is selected and recording has not stopped.
@@ -147,12 +190,21 @@ impl<'a> Recorder<'a> {
         let stream = std::fs::create_dir_all(&self.options.dir)
             .map_err(|e| e.to_string())
             .and_then(|()| {
-                RecordingStreamBuilder::new(self.application.clone())
+                // No footer: its manifest of every chunk, for random access into large files,
+                // was a third of each file, and the viewer reads these whole.
+                let file = FileSinkOptions {
+                    write_footer: false,
+                };
+                let sink = FileSink::with_options(&partial, file).map_err(|e| e.to_string())?;
+                let stream = RecordingStreamBuilder::new(self.application.clone())
                     .recording_name(format!("seed {}", seed.0))
                     // `--record` asked for it: the `RERUN` environment variable must not turn it off.
                     .enabled(true)
-                    .save(&partial)
-                    .map_err(|e| e.to_string())
+                    .batcher_config(BATCHING)
+                    .buffered()
+                    .map_err(|e| e.to_string())?;
+                stream.set_sink(Box::new(sink));
+                Ok(stream)
             });
         let stream = match stream {
             Ok(stream) => stream,
@@ -186,6 +238,30 @@ impl<'a> Recorder<'a> {
             files: files.into_iter().map(|(_, path)| path).collect(),
             stopped: self.stopped.into_inner(),
         }
+    }
+
+    /// Writes the blueprint file anew if the seed just closed, whose solvers left `summaries`,
+    /// fills a view the seeds before it did not. Written under a temporary name and renamed.
+    fn lay_out(&self, summaries: &[Summary]) -> Result<(), String> {
+        let mut laid_out = self.laid_out.lock().unwrap_or_else(|e| e.into_inner());
+        let merged = layout::merged(laid_out.iter().chain(summaries), &self.layout);
+        let shown = |s: &[Summary]| s.iter().map(Summary::shown).collect::<Vec<Shown>>();
+        if !laid_out.is_empty() && shown(&merged) == shown(&laid_out) {
+            return Ok(());
+        }
+        let path = self.blueprint_path();
+        let partial = path.with_extension("rbl.part");
+        let written = blueprint::dashboard(&self.layout, &merged)
+            .messages(self.application.clone())
+            .and_then(|messages| messages.save(&partial))
+            .and_then(|()| has_footer(&partial))
+            .and_then(|()| std::fs::rename(&partial, &path).map_err(|e| e.to_string()));
+        if let Err(reason) = written {
+            let _ = std::fs::remove_file(&partial);
+            return Err(format!("cannot write {}: {reason}", path.display()));
+        }
+        *laid_out = merged;
+        Ok(())
     }
 
     fn stop(&self, reason: String, warn: &Warn<'_>) {
@@ -249,41 +325,28 @@ impl SeedRecording<'_> {
         );
     }
 
-    /// The styling and the layout, which follow what the solvers left: each solver that applied
-    /// gets its colour by its place among them, and the views show only what exists.
-    fn log_presentation(&self) -> Result<(), String> {
+    /// The styling, which follows what the solvers left: each solver that applied gets its
+    /// colour by its place among them. Returns the summaries, in the experiment's order.
+    fn log_styling(&self) -> Vec<Summary> {
         let layout = &self.recorder.layout;
-        let mut summaries =
-            std::mem::take(&mut *self.summaries.lock().unwrap_or_else(|e| e.into_inner()));
-        summaries.sort_by(|a, b| (a.order(layout), &a.name).cmp(&(b.order(layout), &b.name)));
+        let left = std::mem::take(&mut *self.summaries.lock().unwrap_or_else(|e| e.into_inner()));
+        let summaries = layout::merged(&left, layout);
         let applied: Vec<&Summary> = summaries.iter().filter(|s| s.applied).collect();
         for (i, summary) in applied.iter().enumerate() {
             let pen = Pen::nth(i, applied.len());
             style::log_solver_style(&self.stream, layout, summary, pen);
         }
+        // Every other row reaches the file first: a file that ends with the key is whole
+        // (`is_complete`).
+        let _ = self.stream.flush_blocking();
         style::log_status(&self.stream, &summaries);
-        let shown: Vec<Shown> = summaries.iter().map(Summary::shown).collect();
-        let mut blueprints = self
-            .recorder
-            .blueprints
-            .lock()
-            .unwrap_or_else(|e| e.into_inner());
-        if let Some((_, messages)) = blueprints.iter().find(|(s, _)| *s == shown) {
-            messages.send(&self.stream);
-            return Ok(());
-        }
-        let messages = blueprint::dashboard(layout, &summaries)
-            .messages(self.recorder.application.clone())
-            .map_err(|e| format!("cannot write its blueprint: {e}"))?;
-        messages.send(&self.stream);
-        blueprints.push((shown, messages));
-        Ok(())
+        summaries
     }
 
-    /// Writes the styling, the layout and the footer, checks it and gives the file its final
-    /// name.
+    /// Writes the styling and the footer, checks it and gives the file its final name; then the
+    /// blueprint file, if this seed changes the layout.
     pub fn close(self, warn: &Warn<'_>) {
-        let presented = self.log_presentation();
+        let summaries = self.log_styling();
         let Self {
             recorder,
             stream,
@@ -295,21 +358,20 @@ impl SeedRecording<'_> {
         // Returns once the file writer has written the footer and closed the file.
         stream.finalize_deferred_sinks();
         drop(stream);
-        let closed = presented
-            .and_then(|()| has_footer(&partial))
-            .and_then(|()| {
-                std::fs::rename(&partial, &path).map_err(|e| format!("cannot rename it: {e}"))
-            });
-        match closed {
-            Ok(()) => recorder
-                .files
-                .lock()
-                .unwrap_or_else(|e| e.into_inner())
-                .push((seed, path)),
-            Err(reason) => {
-                let _ = std::fs::remove_file(&partial);
-                recorder.stop(format!("{} is incomplete ({reason})", path.display()), warn);
-            }
+        let closed = is_complete(&partial).and_then(|()| {
+            std::fs::rename(&partial, &path).map_err(|e| format!("cannot rename it: {e}"))
+        });
+        if let Err(reason) = closed {
+            let _ = std::fs::remove_file(&partial);
+            return recorder.stop(format!("{} is incomplete ({reason})", path.display()), warn);
+        }
+        recorder
+            .files
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .push((seed, path));
+        if let Err(reason) = recorder.lay_out(&summaries) {
+            recorder.stop(reason, warn);
         }
     }
 }
@@ -324,8 +386,32 @@ impl SeedObserver for SeedRecording<'_> {
     }
 }
 
+/// Whether the recording at `path` is whole: it decodes to its end, and its last row is the key
+/// at `/status`, which a recording writes once every other row reached the file. A full disk or
+/// a failed write leaves a file that does not.
+pub fn is_complete(path: &Path) -> Result<(), String> {
+    let file = std::fs::File::open(path).map_err(|e| format!("cannot read it back: {e}"))?;
+    let decoder = DecoderApp::decode_eager(std::io::BufReader::new(file))
+        .map_err(|e| format!("it is not a recording: {e}"))?;
+    let mut last = None;
+    for message in decoder {
+        match message.map_err(|e| format!("it ends early ({e}); was the disk full?"))? {
+            LogMsg::ArrowMsg(_, arrow) => last = Some(arrow),
+            LogMsg::SetStoreInfo(_) | LogMsg::BlueprintActivationCommand(_) => {}
+        }
+    }
+    let last = last.map(|arrow| Chunk::from_arrow_msg(&arrow).map(|c| c.entity_path().clone()));
+    match last {
+        Some(Ok(entity)) if entity == EntityPath::from_iter([EntityPathPart::new("status")]) => {
+            Ok(())
+        }
+        _ => Err("it does not end with the key at /status; was the disk full?".to_owned()),
+    }
+}
+
 /// Whether `path` ends with an RRD stream footer, which the writer adds only after every message
-/// reached the file: a full disk or a failed write leaves a file without one.
+/// reached the file: a full disk or a failed write leaves a file without one. Blueprint files
+/// have one; recordings do not (`is_complete`).
 pub fn has_footer(path: &Path) -> Result<(), String> {
     let read = || -> std::io::Result<Vec<u8>> {
         let mut file = std::fs::File::open(path)?;

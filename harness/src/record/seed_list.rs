@@ -2,6 +2,7 @@
 //! `0,1,5` or `0-3,7`. Ranges are inclusive, as a user reads them.
 
 use std::collections::BTreeSet;
+use std::fmt;
 use std::str::FromStr;
 
 use thiserror::Error;
@@ -21,6 +22,32 @@ pub struct SeedListError {
 impl SeedList {
     pub fn contains(&self, seed: Seed) -> bool {
         self.0.contains(&seed.0)
+    }
+
+    /// The seeds, in increasing order.
+    pub fn iter(&self) -> impl Iterator<Item = u32> + '_ {
+        self.0.iter().copied()
+    }
+}
+
+/// As it is written on the command line, runs of consecutive seeds as ranges: `0-3,7`.
+impl fmt::Display for SeedList {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let mut runs: Vec<(u32, u32)> = Vec::new();
+        for seed in self.iter() {
+            match runs.last_mut() {
+                Some((_, last)) if *last + 1 == seed => *last = seed,
+                _ => runs.push((seed, seed)),
+            }
+        }
+        let written: Vec<String> = runs
+            .iter()
+            .map(|&(first, last)| match first == last {
+                true => first.to_string(),
+                false => format!("{first}-{last}"),
+            })
+            .collect();
+        f.write_str(&written.join(","))
     }
 }
 
@@ -69,6 +96,13 @@ mod tests {
         assert_eq!(seeds("0,1,5"), [0, 1, 5]);
         assert_eq!(seeds("0-3"), [0, 1, 2, 3]);
         assert_eq!(seeds("7, 2-3,2"), [2, 3, 7]);
+    }
+
+    #[test]
+    fn seed_lists_are_written_back_with_ranges() {
+        for (text, written) in [("0,1,5", "0-1,5"), ("7, 2-3,2", "2-3,7"), ("4", "4")] {
+            assert_eq!(text.parse::<SeedList>().unwrap().to_string(), written);
+        }
     }
 
     #[test]
