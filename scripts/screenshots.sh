@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Screenshots of recordings in the real Rerun viewer, run headless, into docs/images/: seed 0 of the
 # cart-pole upright, of a Table I cart-pole cell, of an aircraft cell and of the time-varying run,
-# each as the viewer opens it on the recording's own blueprint.
+# each as the viewer opens it on its experiment's blueprint file (`miac view`).
 #
 # Without a GPU the viewer renders on the CPU through Vulkan's lavapipe (Debian:
 # `apt-get install mesa-vulkan-drivers`). `--screenshot-to` captures after a fixed number of frames,
@@ -44,11 +44,11 @@ shot() {
     name="$(sed -n 's/^name = "\(.*\)"/\1/p' "harness/experiments/$experiment.toml")"
     "$miac" run "harness/experiments/$experiment.toml" --seeds 1 --out "$work/results/$name" \
         --record "$work/recordings" >/dev/null
-    local recording="$work/recordings/$name-seed-0.rrd"
+    local recording="$work/recordings/$name-seed-0.rrd" layout="$work/recordings/$name.rbl"
     # The viewer's own log would end up as notifications over the views: errors only. A port of
     # its own, so that a running viewer is not reused.
     RUST_LOG=error "$viewer/bin/rerun" --headless --port auto --hide-welcome-screen \
-        --window-size 1600x1000 --screenshot-to "$work/$image" "$recording" >/dev/null
+        --window-size 1600x1000 --screenshot-to "$work/$image" "$recording" "$layout" >/dev/null
     "$viewer/bin/python" - "$work/$image" "$out/$image" "$solvers" <<'EOF'
 import sys
 

@@ -1,7 +1,8 @@
 //! Recording overhead per rollout (issues 5 and 18): one aircraft-full BiLQR rollout with Table I's
 //! SysID costs (T = 30), without and with streaming it to a Rerun recording, which includes opening
-//! the file and, on closing it, writing its styling, its blueprint and its footer. The target is an
-//! overhead under 25% of the rollout's own time.
+//! the file and, on closing it, writing its styling, checking it whole and, for the first seed,
+//! writing the experiment's blueprint file. The target is an overhead under 25% of the rollout's
+//! own time.
 
 use std::time::{Duration, Instant};
 

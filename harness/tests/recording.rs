@@ -13,7 +13,7 @@ use std::process::Command;
 use std::sync::Mutex;
 
 use common::{experiment_toml, scratch_dir};
-use harness::record::has_footer;
+use harness::record::{has_footer, is_complete};
 use harness::score::{SeedOutcome, score_rollout};
 use harness::{
     Experiment, NoStore, RecordOptions, Recorder, Recordings, Registry, Rollout, RunOptions, Seed,
@@ -129,56 +129,96 @@ impl Blueprint {
     }
 }
 
-/// Every row of a recording by entity path, and whether the stream ended with its footer.
-struct Decoded {
-    rows: BTreeMap<String, Vec<Row>>,
-    /// `None` if the file holds no blueprint.
-    blueprint: Option<Blueprint>,
-    application: Option<String>,
+/// Every message of an RRD stream (a recording or a blueprint file), by kind.
+#[derive(Default)]
+struct Stream {
+    recording_chunks: Vec<Chunk>,
+    blueprint_chunks: Vec<Chunk>,
+    activated: bool,
+    /// The application of each store, recording or blueprint.
+    applications: BTreeSet<(StoreKind, String)>,
     has_manifest: bool,
 }
 
-impl Decoded {
+impl Stream {
     fn read(path: &Path) -> Self {
         let file = std::io::BufReader::new(std::fs::File::open(path).unwrap());
         let mut decoder = DecoderApp::decode_eager(file).unwrap();
-        let mut rows: BTreeMap<String, Vec<Row>> = BTreeMap::new();
-        let mut blueprint_chunks = Vec::new();
-        let mut activated = false;
-        let mut application = None;
+        let mut stream = Self::default();
         for message in decoder.by_ref() {
             match message.unwrap() {
                 LogMsg::ArrowMsg(store, arrow) => {
                     let chunk = Chunk::from_arrow_msg(&arrow).unwrap();
                     match store.kind() {
-                        StoreKind::Recording => rows
-                            .entry(chunk.entity_path().to_string())
-                            .or_default()
-                            .extend(decode_chunk(&chunk)),
-                        StoreKind::Blueprint => blueprint_chunks.push(chunk),
+                        StoreKind::Recording => stream.recording_chunks.push(chunk),
+                        StoreKind::Blueprint => stream.blueprint_chunks.push(chunk),
                     }
                 }
                 LogMsg::BlueprintActivationCommand(command) => {
-                    activated |= command.make_active;
+                    stream.activated |= command.make_active;
                 }
                 LogMsg::SetStoreInfo(info) => {
-                    if info.info.store_id.kind() == StoreKind::Recording {
-                        application = Some(info.info.store_id.application_id().to_string());
-                    }
+                    let id = &info.info.store_id;
+                    let application = id.application_id().to_string();
+                    stream.applications.insert((id.kind(), application));
                 }
             }
         }
         // The decoder reads RRD manifests from the footer only.
-        let has_manifest = !decoder.rrd_manifests().unwrap().is_empty();
-        let blueprint = (!blueprint_chunks.is_empty()).then(|| Blueprint {
-            activated,
-            ..decode_blueprint(&blueprint_chunks)
+        stream.has_manifest = !decoder.rrd_manifests().unwrap().is_empty();
+        stream
+    }
+}
+
+/// Every row of a recording by entity path, and the blueprint of its cell's `.rbl` beside it,
+/// as the viewer opens them together (`miac view`).
+struct Decoded {
+    rows: BTreeMap<String, Vec<Row>>,
+    /// `None` if there is no blueprint file.
+    blueprint: Option<Blueprint>,
+    application: Option<String>,
+}
+
+impl Decoded {
+    fn read(path: &Path) -> Self {
+        let recording = Stream::read(path);
+        assert!(
+            recording.blueprint_chunks.is_empty(),
+            "the recording carries its own blueprint"
+        );
+        // Read whole by the viewer: no footer, whose chunk manifest was a third of the file.
+        assert!(!recording.has_manifest);
+        assert!(is_complete(path).is_ok());
+        let mut rows: BTreeMap<String, Vec<Row>> = BTreeMap::new();
+        for chunk in &recording.recording_chunks {
+            rows.entry(chunk.entity_path().to_string())
+                .or_default()
+                .extend(decode_chunk(chunk));
+        }
+        let application = recording
+            .applications
+            .iter()
+            .find(|(kind, _)| *kind == StoreKind::Recording)
+            .map(|(_, application)| application.clone());
+        let stem = path.file_stem().unwrap().to_str().unwrap();
+        let (cell, _) = stem.rsplit_once("-seed-").unwrap();
+        let layout = path.with_file_name(format!("{cell}.rbl"));
+        let blueprint = layout.is_file().then(|| {
+            assert!(has_footer(&layout).is_ok());
+            let file = Stream::read(&layout);
+            assert!(file.recording_chunks.is_empty());
+            // The viewer applies a blueprint to the recordings of its application only.
+            let applications: Vec<&str> = file.applications.iter().map(|(_, a)| a.as_str()).collect();
+            assert_eq!(applications, [application.as_deref().unwrap()]);
+            Blueprint {
+                activated: file.activated,
+                ..decode_blueprint(&file.blueprint_chunks)
+            }
         });
         Self {
             rows,
             blueprint,
             application,
-            has_manifest,
         }
     }
 
@@ -377,9 +417,7 @@ fn recording_reads_back_with_the_rollouts_own_numbers() {
     const STEPS: usize = 5;
     let text = short_experiment("aircraft", "full", &["bilqr", "random+ekf"], 1, STEPS);
     let (path, rollouts) = record_seed_zero("aircraft-readback", &text);
-    assert!(has_footer(&path).is_ok());
     let recording = Decoded::read(&path);
-    assert!(recording.has_manifest, "the stream ends without its footer");
 
     // Entity paths: the experiment, and the same subtree per solver; only BiLQR predicts.
     let states: Vec<String> = (0..4).map(|i| format!("x{i}")).collect();
@@ -851,6 +889,190 @@ fn miac(args: &[&str]) -> std::process::Output {
         .unwrap()
 }
 
+/// `miac view ARGS` with only `path` on `PATH`.
+fn miac_view(path: &Path, args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_miac"))
+        .arg("view")
+        .args(args)
+        .env("PATH", path)
+        .output()
+        .unwrap()
+}
+
+/// A `rerun` on `PATH` that writes its arguments, one a line, to `arguments` and exits with
+/// `code`.
+#[cfg(unix)]
+fn fake_viewer(dir: &Path, arguments: &Path, code: i32) {
+    use std::os::unix::fs::PermissionsExt;
+    let script = dir.join("rerun");
+    let text = format!(
+        "#!/bin/sh\nprintf '%s\\n' \"$@\" > '{}'\nexit {code}\n",
+        arguments.display()
+    );
+    std::fs::write(&script, text).unwrap();
+    std::fs::set_permissions(&script, std::fs::Permissions::from_mode(0o755)).unwrap();
+}
+
+/// Records seeds 0 and 1 of a short cart-pole run and of a short aircraft run into one folder of
+/// a scratch folder `name`, which also holds an empty `bin/` for `PATH`: (scratch, recordings,
+/// bin).
+fn two_cells(name: &str) -> (PathBuf, PathBuf, PathBuf) {
+    let dir = scratch_dir(name);
+    let bin = dir.join("bin");
+    std::fs::create_dir_all(&bin).unwrap();
+    let recordings = dir.join("recordings");
+    for domain in ["cartpole", "aircraft"] {
+        let file = dir.join(format!("{domain}.toml"));
+        let text = short_experiment(domain, "full", &["random+ekf"], 2, 3);
+        std::fs::write(&file, text).unwrap();
+        let out = dir.join(domain);
+        run_miac(&file, &out, &["--record", recordings.to_str().unwrap()]);
+    }
+    (dir, recordings, bin)
+}
+
+#[cfg(unix)]
+#[test]
+fn view_opens_files_and_folders_in_the_viewer_on_path_with_their_layout() {
+    let (dir, recordings, bin) = two_cells("recording-view");
+    let arguments = dir.join("arguments.txt");
+    fake_viewer(&bin, &arguments, 0);
+    let file = |name: &str| recordings.join(name).display().to_string();
+    let (cartpole, aircraft) = ("cartpole-full-sysid", "aircraft-full-sysid");
+    let seed = |cell: &str, k: u32| file(&format!("{cell}-seed-{k}.rrd"));
+    let layout = |cell: &str| file(&format!("{cell}.rbl"));
+    let opened = |args: &[&str]| -> Vec<String> {
+        let _ = std::fs::remove_file(&arguments);
+        let output = miac_view(&bin, args);
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert!(output.status.success(), "{stderr}");
+        assert!(!stderr.contains("warning"), "{stderr}");
+        let written = std::fs::read_to_string(&arguments).unwrap();
+        written.lines().map(str::to_owned).collect()
+    };
+    // One file: it and its cell's layout.
+    assert_eq!(
+        opened(&[&seed(cartpole, 1)]),
+        [seed(cartpole, 1), layout(cartpole)]
+    );
+    // Several files of two cells: each cell's layout once, after the recordings.
+    assert_eq!(
+        opened(&[&seed(cartpole, 0), &seed(aircraft, 1), &seed(cartpole, 1)]),
+        [
+            seed(cartpole, 0),
+            seed(aircraft, 1),
+            seed(cartpole, 1),
+            layout(cartpole),
+            layout(aircraft)
+        ]
+    );
+    // A folder: every recording in name order, then the layouts.
+    assert_eq!(
+        opened(&[recordings.to_str().unwrap()]),
+        [
+            seed(aircraft, 0),
+            seed(aircraft, 1),
+            seed(cartpole, 0),
+            seed(cartpole, 1),
+            layout(aircraft),
+            layout(cartpole)
+        ]
+    );
+
+    // The viewer's own failure is the command's.
+    fake_viewer(&bin, &arguments, 3);
+    let failed = miac_view(&bin, &[&seed(cartpole, 0)]);
+    assert_eq!(failed.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&failed.stderr);
+    assert!(stderr.starts_with("error: ") && stderr.contains("exit"), "{stderr}");
+
+    // A recording without its layout opens, with a warning; a folder without recordings and a
+    // file that is no recording are errors.
+    fake_viewer(&bin, &arguments, 0);
+    std::fs::remove_file(layout(aircraft)).unwrap();
+    let output = miac_view(&bin, &[&seed(aircraft, 0)]);
+    assert!(output.status.success());
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(stderr.starts_with("warning: ") && stderr.contains("no blueprint file"), "{stderr}");
+    for (path, problem) in [(&bin, "no recordings"), (&arguments, "not a recording")] {
+        let output = miac_view(&bin, &[path.to_str().unwrap()]);
+        assert_eq!(output.status.code(), Some(2));
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert!(stderr.starts_with("error: ") && stderr.contains(problem), "{stderr}");
+    }
+}
+
+#[test]
+fn view_without_a_viewer_on_path_fails_and_says_how_to_install_it() {
+    let (_, recordings, empty) = two_cells("recording-view-missing");
+    let recording = recordings.join("cartpole-full-sysid-seed-0.rrd");
+    let output = miac_view(&empty, &[recording.to_str().unwrap()]);
+    assert_eq!(output.status.code(), Some(2));
+    assert!(output.stdout.is_empty());
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    let install = format!("pip install rerun-sdk=={}", harness::record::VIEWER_VERSION);
+    assert!(stderr.starts_with("error: "), "{stderr}");
+    assert!(stderr.contains(&install), "{stderr}");
+    assert_eq!(stderr.lines().count(), 1, "{stderr}");
+
+    // --print prints the command, and warns that there is no viewer to run it.
+    let output = miac_view(&empty, &["--print", recording.to_str().unwrap()]);
+    assert!(output.status.success());
+    assert!(String::from_utf8_lossy(&output.stdout).starts_with("rerun "));
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(stderr.starts_with("warning: ") && stderr.contains(&install), "{stderr}");
+}
+
+#[test]
+fn record_seeds_that_no_run_has_are_named_in_a_warning() {
+    let dir = scratch_dir("recording-unmatched-seeds");
+    let file = dir.join("experiment.toml");
+    std::fs::write(&file, short_experiment("cartpole", "full", &["random+ekf"], 2, 3)).unwrap();
+    let recordings = dir.join("recordings");
+    let record = ["--record", recordings.to_str().unwrap()];
+    let stderr = run_miac(&file, &dir.join("out"), &[&record[..], &["--record-seeds", "5"]].concat());
+    let warnings: Vec<&str> = stderr.lines().filter(|l| l.starts_with("warning:")).collect();
+    assert_eq!(
+        warnings,
+        ["warning: --record-seeds 5: seed 5 is in no run (the runs had seeds 0 to 1), so not recorded"]
+    );
+    assert!(!recordings.exists() || std::fs::read_dir(&recordings).unwrap().next().is_none());
+
+    // Seeds partly in the run: those in it are recorded, the others named.
+    let stderr = run_miac(&file, &dir.join("out"), &[&record[..], &["--record-seeds", "1-4"]].concat());
+    assert!(
+        stderr.contains("--record-seeds 1-4: 3 seeds (2 to 4) are in no run"),
+        "{stderr}"
+    );
+    assert!(recordings.join("cartpole-full-sysid-seed-1.rrd").is_file());
+    let stderr = run_miac(&file, &dir.join("out"), &[&record[..], &["--record-seeds", "0-1"]].concat());
+    assert!(!stderr.contains("warning"), "{stderr}");
+}
+
+/// An outside crate's binary (examples/custom-planner) runs the same CLI under its own name.
+#[cfg(unix)]
+#[test]
+fn the_recordings_line_names_the_binary_that_runs() {
+    let dir = scratch_dir("recording-binary-name");
+    let file = dir.join("experiment.toml");
+    std::fs::write(&file, short_experiment("cartpole", "full", &["random+ekf"], 1, 3)).unwrap();
+    let custom = dir.join("custom-planner");
+    let _ = std::fs::remove_file(&custom);
+    std::os::unix::fs::symlink(env!("CARGO_BIN_EXE_miac"), &custom).unwrap();
+    let recordings = dir.join("recordings");
+    let output = Command::new(&custom)
+        .args(["run", file.to_str().unwrap(), "--out"])
+        .arg(dir.join("out"))
+        .args(["--record", recordings.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(output.status.success());
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    let line = stdout.lines().find(|l| l.contains(" recordings in ")).unwrap();
+    assert!(line.contains("`custom-planner view FILE`"), "{line}");
+    assert!(!line.contains("miac"), "{line}");
+}
+
 fn run_miac(file: &Path, out: &Path, extra: &[&str]) -> String {
     let mut args = vec![
         "run",
@@ -906,13 +1128,21 @@ fn recording_changes_no_result_and_an_unwritable_folder_only_warns() {
     let name = "cartpole-full-sysid";
     assert_eq!(
         written,
-        [format!("{name}-seed-0.rrd"), format!("{name}-seed-2.rrd")]
+        [
+            format!("{name}-seed-0.rrd"),
+            format!("{name}-seed-2.rrd"),
+            format!("{name}.rbl")
+        ]
     );
     let first = recordings.join(&written[0]);
-    let view = miac(&["view", first.to_str().unwrap()]);
+    let view = miac(&["view", "--print", first.to_str().unwrap()]);
     assert!(view.status.success());
     let command = String::from_utf8_lossy(&view.stdout);
-    assert_eq!(command.trim(), format!("rerun {}", first.display()));
+    let layout = recordings.join(&written[2]);
+    assert_eq!(
+        command.trim(),
+        format!("rerun {} {}", first.display(), layout.display())
+    );
     let missing = miac(&["view", dir.join("missing.rrd").to_str().unwrap()]);
     assert_eq!(missing.status.code(), Some(2));
 

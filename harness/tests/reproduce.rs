@@ -200,16 +200,18 @@ fn recording_changes_no_result_and_a_resumed_run_records_only_what_is_missing() 
     let stderr = reproduce_recording(&recorded, &recordings);
     assert!(!stderr.contains("warning"), "{stderr}");
     assert_same_results(&plain, &recorded);
-    let mut files: Vec<PathBuf> = fs::read_dir(&recordings)
+    let (files, layouts): (Vec<PathBuf>, Vec<PathBuf>) = fs::read_dir(&recordings)
         .unwrap()
         .map(|e| e.unwrap().path())
-        .collect();
-    files.sort();
-    // One recording of seed 1 per cell.
+        .partition(|p| p.extension().is_some_and(|e| e == "rrd"));
+    // One recording of seed 1 per cell, and each cell's layout.
     assert_eq!(files.len(), harness::paper::CELLS.len(), "{files:?}");
+    assert_eq!(layouts.len(), harness::paper::CELLS.len(), "{layouts:?}");
     for file in &files {
         assert!(file.to_str().unwrap().ends_with("-seed-1.rrd"), "{file:?}");
-        harness::record::has_footer(file).unwrap();
+        harness::record::is_complete(file).unwrap();
+        let layout = file.to_str().unwrap().replace("-seed-1.rrd", ".rbl");
+        harness::record::has_footer(Path::new(&layout)).unwrap();
     }
 
     // Everything is stored and recorded: nothing runs again, no recording is rewritten.
@@ -230,7 +232,7 @@ fn recording_changes_no_result_and_a_resumed_run_records_only_what_is_missing() 
             && stderr.contains("table1-cartpole-full: 9 rollouts (9 resumed)"),
         "{stderr}"
     );
-    harness::record::has_footer(&aircraft).unwrap();
+    harness::record::is_complete(&aircraft).unwrap();
     assert_same_results(&plain, &recorded);
 }
 

@@ -22,7 +22,8 @@ use rerun::external::re_log_encoding::{Decodable, DecoderApp, StreamFooter};
 use rerun::log::{Chunk, ChunkBatcherConfig, LogMsg};
 use rerun::sink::{FileSink, FileSinkOptions};
 use rerun::{
-    ApplicationId, EntityPath, EntityPathPart, RecordingStream, RecordingStreamBuilder, TimePoint,
+    ApplicationId, EntityPath, EntityPathPart, RecordingStream, RecordingStreamBuilder, StoreKind,
+    TimePoint,
 };
 
 pub use seed_list::{SeedList, SeedListError};
@@ -41,8 +42,8 @@ use style::Pen;
 pub const VIEWER_VERSION: &str = "0.36.3";
 
 /// A seed's rows stay in memory until its recording closes (or 2 MiB gathered), so each entity
-/// is one chunk instead of one per 200 ms of the run: the default's chunk headers were most of a
-/// recording's bytes, and how it is chunked no longer depends on the machine's speed.
+/// is one chunk instead of one per 200 ms of the run: every chunk costs its schema and a row of
+/// the file's index, and how a file is chunked no longer depends on the machine's speed.
 const BATCHING: ChunkBatcherConfig = ChunkBatcherConfig {
     flush_tick: Duration::MAX,
     ..ChunkBatcherConfig::DEFAULT
@@ -343,8 +344,8 @@ impl SeedRecording<'_> {
         summaries
     }
 
-    /// Writes the styling and the footer, checks it and gives the file its final name; then the
-    /// blueprint file, if this seed changes the layout.
+    /// Writes the styling and the key, closes the file, checks it whole and gives it its final
+    /// name; then the blueprint file, if this seed changes the layout.
     pub fn close(self, warn: &Warn<'_>) {
         let summaries = self.log_styling();
         let Self {
@@ -396,7 +397,10 @@ pub fn is_complete(path: &Path) -> Result<(), String> {
     let mut last = None;
     for message in decoder {
         match message.map_err(|e| format!("it ends early ({e}); was the disk full?"))? {
-            LogMsg::ArrowMsg(_, arrow) => last = Some(arrow),
+            LogMsg::ArrowMsg(store, arrow) if store.kind() == StoreKind::Recording => {
+                last = Some(arrow);
+            }
+            LogMsg::ArrowMsg(..) => {}
             LogMsg::SetStoreInfo(_) | LogMsg::BlueprintActivationCommand(_) => {}
         }
     }
