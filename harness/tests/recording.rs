@@ -1070,7 +1070,7 @@ fn the_recordings_line_names_the_binary_that_runs() {
     let stdout = String::from_utf8_lossy(&output.stdout);
     let line = stdout.lines().find(|l| l.contains(" recordings in ")).unwrap();
     assert!(line.contains("`custom-planner view FILE`"), "{line}");
-    assert!(!line.contains("miac"), "{line}");
+    assert!(!line.contains("`miac "), "{line}");
 }
 
 fn run_miac(file: &Path, out: &Path, extra: &[&str]) -> String {

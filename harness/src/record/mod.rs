@@ -141,8 +141,8 @@ pub struct Recorder<'a> {
     application: ApplicationId,
     layout: Layout,
     /// What the solvers of the seeds closed so far left, merged (`layout::merged`), once it is
-    /// laid out in the blueprint file.
-    laid_out: Mutex<Vec<Summary>>,
+    /// laid out in the blueprint file; `None` before the first.
+    laid_out: Mutex<Option<Vec<Summary>>>,
     files: Mutex<Vec<(Seed, PathBuf)>>,
     stopped: OnceLock<String>,
 }
@@ -154,7 +154,7 @@ impl<'a> Recorder<'a> {
             options,
             application: ApplicationId::new_or_unknown(&experiment.name),
             layout: Layout::of(experiment),
-            laid_out: Mutex::new(Vec::new()),
+            laid_out: Mutex::new(None),
             files: Mutex::new(Vec::new()),
             stopped: OnceLock::new(),
         }
@@ -245,9 +245,10 @@ impl<'a> Recorder<'a> {
     /// fills a view the seeds before it did not. Written under a temporary name and renamed.
     fn lay_out(&self, summaries: &[Summary]) -> Result<(), String> {
         let mut laid_out = self.laid_out.lock().unwrap_or_else(|e| e.into_inner());
-        let merged = layout::merged(laid_out.iter().chain(summaries), &self.layout);
+        let before = laid_out.as_deref().unwrap_or_default();
+        let merged = layout::merged(before.iter().chain(summaries), &self.layout);
         let shown = |s: &[Summary]| s.iter().map(Summary::shown).collect::<Vec<Shown>>();
-        if !laid_out.is_empty() && shown(&merged) == shown(&laid_out) {
+        if laid_out.is_some() && shown(&merged) == shown(before) {
             return Ok(());
         }
         let path = self.blueprint_path();
@@ -261,7 +262,7 @@ impl<'a> Recorder<'a> {
             let _ = std::fs::remove_file(&partial);
             return Err(format!("cannot write {}: {reason}", path.display()));
         }
-        *laid_out = merged;
+        *laid_out = Some(merged);
         Ok(())
     }
 
