@@ -93,7 +93,10 @@ pub fn run_batch(
     registry: &Registry,
     observers: &dyn ObserveRuns,
 ) -> Result<Vec<BatchCell>, BatchError> {
-    let program = ProgramId::of_running_executable().map_err(BatchError::Program)?;
+    let program = match run.program {
+        Some(program) => program,
+        None => ProgramId::of_running_executable().map_err(BatchError::Program)?,
+    };
     let shard = match part {
         Part::Shard(shard) => Some(shard),
         Part::Whole | Part::Merge => None,

@@ -75,7 +75,7 @@ pub use experiment::{
 pub use record::{RecordOptions, Recorder, RecordingReport, Recordings, SeedList};
 pub use registry::{NotApplicable, PlannerSettings, Registry, Solver, SolverContext, SolverEntry};
 pub use rollout::{
-    Failure, FailureKind, NoObserver, Rollout, RolloutObserver, StepRecord, rollout,
+    Episode, Failure, FailureKind, NoObserver, Rollout, RolloutObserver, StepRecord, rollout,
 };
 pub use run::{
     ExperimentResults, Interest, NoObservers, NoStore, ObserveRuns, RunError, RunObserver,

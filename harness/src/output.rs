@@ -124,7 +124,7 @@ struct NotApplicableRow<'a> {
     reason: String,
 }
 
-pub(crate) fn seeds_json(
+pub fn seeds_json(
     experiment: &Experiment,
     results: &ExperimentResults,
 ) -> io::Result<String> {

@@ -2,13 +2,14 @@
 //! acts on the belief, the true plant steps with the seed's noise and the estimator folds in each
 //! observation. A failure is typed, names its step and keeps the steps done before it.
 
+use std::borrow::Borrow;
 use std::time::{Duration, Instant};
 
 use domains::{Gaussian, Plant, sample_gaussian};
 use nalgebra::DVector;
 use serde::{Deserialize, Serialize};
 use solvers::{
-    Belief, Estimator, EstimatorError, Plan, PlanError, Planner, Termination, is_positive_definite,
+    Belief, Estimator, EstimatorError, Plan, PlanError, Termination, is_positive_definite,
 };
 use thiserror::Error;
 
@@ -45,6 +46,11 @@ pub enum FailureKind {
     Planner(#[serde(with = "PlanErrorDef")] PlanError),
     #[error("the action has {given} entries, the plant takes {expected}")]
     ActionWrongSize { given: usize, expected: usize },
+    #[error("the action {action:?} is not finite")]
+    NonFiniteAction {
+        #[serde(with = "float::vec")]
+        action: Vec<f64>,
+    },
     #[error("the action {action:?} is outside the bounds")]
     ActionOutOfBounds {
         #[serde(with = "float::vec")]
@@ -74,6 +80,7 @@ pub struct Failure {
 #[serde(remote = "PlanError", rename_all = "kebab-case")]
 enum PlanErrorDef {
     NonFinite(String),
+    Failed(String),
 }
 
 #[derive(Serialize, Deserialize)]
@@ -155,108 +162,193 @@ fn run_episode(
 ) -> Rollout {
     let Solver {
         mut planner,
-        mut estimator,
+        estimator,
     } = solver;
-    let mut streams = SeedStreams::new(&cell.streams, seed);
-    let (initial_state, initial_theta) = cell.truth(seed);
-    let mut rollout = Rollout {
-        seed,
-        max_abs_state: max_abs(&initial_state),
-        initial_state,
-        initial_theta,
-        steps: Vec::with_capacity(cell.steps),
-        failure: None,
-        final_belief: estimator.belief().clone(),
-        covariance_repairs: 0,
-        planning_time: Duration::ZERO,
-    };
-    let mut episode = Episode {
-        cell,
-        planner: planner.as_mut(),
-        estimator: estimator.as_mut(),
-        streams: &mut streams,
-        observer,
-    };
-    rollout.failure = episode.run(&mut rollout).err();
-    rollout.final_belief = estimator.belief().clone();
-    rollout.covariance_repairs = estimator.covariance_repairs();
-    rollout
+    let mut episode = Episode::start(cell, seed, estimator);
+    observer.on_start(&episode.state, &episode.theta, episode.estimator.belief());
+    for t in 0..cell.steps {
+        let started = Instant::now();
+        let planned = planner.plan(episode.estimator.belief(), t, &mut episode.streams.planner);
+        episode.rollout.planning_time += started.elapsed();
+        let plan = match planned {
+            Ok(plan) => plan,
+            Err(e) => {
+                episode.fail(FailureKind::Planner(e));
+                break;
+            }
+        };
+        if episode.apply(&plan).is_err() {
+            break;
+        }
+        let record = episode.steps().last().expect("the step just done");
+        observer.on_step(record, episode.estimator.belief(), &plan);
+    }
+    episode.finish()
 }
 
-struct Episode<'a> {
-    cell: &'a Cell,
-    planner: &'a mut dyn Planner,
-    estimator: &'a mut dyn Estimator,
-    streams: &'a mut SeedStreams,
-    observer: &'a mut dyn RolloutObserver,
+/// One episode of a cell's seed driven from outside a planner, one action at a time: the seed's
+/// truth and noise streams, the true plant, and the estimator folding in each observation. The
+/// harness's rollouts and the Python bindings' Gymnasium environment both step through it, so an
+/// agent's episode `k` meets exactly the plant and the noise of every solver's seed `k`. It
+/// borrows its cell (`&Cell`) or shares it (`Arc<Cell>`, for an environment that outlives the
+/// caller's borrow).
+pub struct Episode<C: Borrow<Cell>> {
+    cell: C,
+    estimator: Box<dyn Estimator>,
+    streams: SeedStreams,
+    process_noise: Gaussian,
+    observation_noise: Gaussian,
+    state: DVector<f64>,
+    theta: DVector<f64>,
+    rollout: Rollout,
 }
 
-impl Episode<'_> {
-    fn run(&mut self, rollout: &mut Rollout) -> Result<(), Failure> {
-        let plant = self.cell.plant.as_ref();
-        let spec = plant.spec();
+impl<C: Borrow<Cell>> Episode<C> {
+    /// Seed `seed` of `cell` at time 0, with `estimator` at its initial belief.
+    pub fn start(cell: C, seed: Seed, estimator: Box<dyn Estimator>) -> Self {
         let zero_mean = |cov: &nalgebra::DMatrix<f64>| Gaussian {
             mean: DVector::zeros(cov.nrows()),
             cov: cov.clone(),
         };
+        let borrowed: &Cell = cell.borrow();
+        let spec = borrowed.plant.spec();
         let process_noise = zero_mean(&spec.process_noise);
         let observation_noise = zero_mean(&spec.observation_noise);
-        let mut state = rollout.initial_state.clone();
-        let mut theta = rollout.initial_theta.clone();
-        self.observer
-            .on_start(&state, &theta, self.estimator.belief());
-        for t in 0..self.cell.steps {
-            let fail = |kind| Failure { step: t, kind };
-            let started = Instant::now();
-            let planned = self
-                .planner
-                .plan(self.estimator.belief(), t, &mut self.streams.planner);
-            rollout.planning_time += started.elapsed();
-            let plan = planned.map_err(|e| fail(FailureKind::Planner(e)))?;
-            check_action(plant, &plan.action).map_err(fail)?;
-
-            let mut next = DVector::zeros(spec.dims.nx);
-            plant.step(
-                state.as_slice(),
-                theta.as_slice(),
-                plan.action.as_slice(),
-                next.as_mut_slice(),
-            );
-            next += sample_gaussian(&process_noise, &mut self.streams.process_noise);
-            if !next.iter().all(|v| v.is_finite()) {
-                return Err(fail(FailureKind::NonFiniteState));
-            }
-            for jump in self.cell.parameter_jumps.iter().filter(|j| j.step == t + 1) {
-                theta += &jump.delta;
-            }
-            rollout.max_abs_state = rollout.max_abs_state.max(max_abs(&next));
-            let mut observation = DVector::zeros(spec.dims.ny);
-            plant.observe(next.as_slice(), observation.as_mut_slice());
-            observation += sample_gaussian(&observation_noise, &mut self.streams.observation_noise);
-
-            self.estimator
-                .update(&plan.action, &observation)
-                .map_err(|e| fail(FailureKind::Estimator(e)))?;
-            let belief = self.estimator.belief();
-            check_belief(belief).map_err(fail)?;
-            state = next;
-            let record = StepRecord {
-                t,
-                action: plan.action.clone(),
-                state: state.clone(),
-                theta: theta.clone(),
-                observation,
-                belief_mean: belief.mean.clone(),
-                belief_variance: belief.cov.diagonal(),
-                theta_trace: belief.theta_trace(),
-                theta_log_density: belief.theta_log_density(theta.as_slice()).ok(),
-                termination: plan.report.termination,
-                iterations: plan.report.iterations,
-            };
-            self.observer.on_step(&record, belief, &plan);
-            rollout.steps.push(record);
+        let streams = SeedStreams::new(&borrowed.streams, seed);
+        let (initial_state, initial_theta) = borrowed.truth(seed);
+        let steps = borrowed.steps;
+        Self {
+            cell,
+            streams,
+            process_noise,
+            observation_noise,
+            state: initial_state.clone(),
+            theta: initial_theta.clone(),
+            rollout: Rollout {
+                seed,
+                max_abs_state: max_abs(&initial_state),
+                initial_state,
+                initial_theta,
+                steps: Vec::with_capacity(steps),
+                failure: None,
+                final_belief: estimator.belief().clone(),
+                covariance_repairs: 0,
+                planning_time: Duration::ZERO,
+            },
+            estimator,
         }
-        Ok(())
+    }
+
+    /// The estimator's current belief.
+    pub fn belief(&self) -> &Belief {
+        self.estimator.belief()
+    }
+
+    /// The true state and parameters now; only the truth's side (scores, an environment's
+    /// observation model) may read them.
+    pub fn truth(&self) -> (&DVector<f64>, &DVector<f64>) {
+        (&self.state, &self.theta)
+    }
+
+    /// The steps done so far.
+    pub fn steps(&self) -> &[StepRecord] {
+        &self.rollout.steps
+    }
+
+    /// Whether every step of the cell is done or the episode failed.
+    pub fn is_over(&self) -> bool {
+        self.rollout.failure.is_some() || self.rollout.steps.len() == self.cell.borrow().steps
+    }
+
+    /// Applies `plan` in the next step: the true plant moves with the seed's noise, is
+    /// observed, and the estimator folds the observation in. A failure ends the episode; a
+    /// step done is the last of [`Self::steps`].
+    ///
+    /// # Panics
+    /// If the episode is already over.
+    pub fn apply(&mut self, plan: &Plan) -> Result<(), Failure> {
+        assert!(!self.is_over(), "the episode is over");
+        match self.transition(plan) {
+            Ok(record) => {
+                self.rollout.steps.push(record);
+                Ok(())
+            }
+            Err(kind) => Err(self.fail(kind)),
+        }
+    }
+
+    fn fail(&mut self, kind: FailureKind) -> Failure {
+        let failure = Failure {
+            step: self.rollout.steps.len(),
+            kind,
+        };
+        self.rollout.failure = Some(failure.clone());
+        failure
+    }
+
+    fn transition(&mut self, plan: &Plan) -> Result<StepRecord, FailureKind> {
+        let cell: &Cell = self.cell.borrow();
+        let plant = cell.plant.as_ref();
+        let spec = plant.spec();
+        let t = self.rollout.steps.len();
+        check_action(plant, &plan.action)?;
+        let mut next = DVector::zeros(spec.dims.nx);
+        plant.step(
+            self.state.as_slice(),
+            self.theta.as_slice(),
+            plan.action.as_slice(),
+            next.as_mut_slice(),
+        );
+        next += sample_gaussian(&self.process_noise, &mut self.streams.process_noise);
+        if !next.iter().all(|v| v.is_finite()) {
+            return Err(FailureKind::NonFiniteState);
+        }
+        for jump in cell.parameter_jumps.iter().filter(|j| j.step == t + 1) {
+            self.theta += &jump.delta;
+        }
+        self.rollout.max_abs_state = self.rollout.max_abs_state.max(max_abs(&next));
+        let mut observation = DVector::zeros(spec.dims.ny);
+        plant.observe(next.as_slice(), observation.as_mut_slice());
+        observation +=
+            sample_gaussian(&self.observation_noise, &mut self.streams.observation_noise);
+        self.estimator
+            .update(&plan.action, &observation)
+            .map_err(FailureKind::Estimator)?;
+        let belief = self.estimator.belief();
+        check_belief(belief)?;
+        self.state = next;
+        Ok(StepRecord {
+            t,
+            action: plan.action.clone(),
+            state: self.state.clone(),
+            theta: self.theta.clone(),
+            observation,
+            belief_mean: belief.mean.clone(),
+            belief_variance: belief.cov.diagonal(),
+            theta_trace: belief.theta_trace(),
+            theta_log_density: belief.theta_log_density(self.theta.as_slice()).ok(),
+            termination: plan.report.termination,
+            iterations: plan.report.iterations,
+        })
+    }
+
+    /// The episode as a rollout, with the estimator's final belief: what [`score_rollout`]
+    /// scores.
+    ///
+    /// [`score_rollout`]: crate::score::score_rollout
+    pub fn finish(mut self) -> Rollout {
+        self.rollout.final_belief = self.estimator.belief().clone();
+        self.rollout.covariance_repairs = self.estimator.covariance_repairs();
+        self.rollout
+    }
+
+    /// A copy of the rollout so far, as [`Self::finish`] would give it now.
+    pub fn rollout_so_far(&self) -> Rollout {
+        Rollout {
+            final_belief: self.estimator.belief().clone(),
+            covariance_repairs: self.estimator.covariance_repairs(),
+            ..self.rollout.clone()
+        }
     }
 }
 
@@ -267,6 +359,11 @@ fn check_action(plant: &dyn Plant, action: &DVector<f64>) -> Result<(), FailureK
         return Err(FailureKind::ActionWrongSize {
             given: action.len(),
             expected: bounds.lower.len(),
+        });
+    }
+    if !action.iter().all(|v| v.is_finite()) {
+        return Err(FailureKind::NonFiniteAction {
+            action: action.iter().copied().collect(),
         });
     }
     if !bounds.contains(action) {

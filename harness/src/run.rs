@@ -6,6 +6,7 @@
 
 use std::collections::BTreeSet;
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use indicatif::{ProgressBar, ProgressStyle};
@@ -17,6 +18,7 @@ use crate::fs::WriteError;
 use crate::registry::{NotApplicable, Registry, SolverEntry};
 use crate::rollout::{NoObserver, RolloutObserver, rollout};
 use crate::score::{SeedScore, SolverSummary, score_rollout};
+use crate::seed_files::ProgramId;
 use crate::streams::Seed;
 
 #[derive(Debug, Clone, Default)]
@@ -26,6 +28,20 @@ pub struct RunOptions {
     pub progress: bool,
     /// Runs only these seeds of `0..seeds` (a shard's); `None` runs them all.
     pub only: Option<Arc<BTreeSet<u32>>>,
+    /// Once set, no further seed starts and the run ends with [`RunError::Cancelled`]; the seeds
+    /// already saved stay saved (the Python bindings set it on Ctrl-C).
+    pub cancel: Option<Arc<AtomicBool>>,
+    /// What per-seed files are fingerprinted with; `None`: the running executable. A host
+    /// whose executable is not the code (the Python interpreter) names the code itself.
+    pub program: Option<ProgramId>,
+}
+
+impl RunOptions {
+    fn cancelled(&self) -> bool {
+        self.cancel
+            .as_ref()
+            .is_some_and(|cancel| cancel.load(Ordering::Relaxed))
+    }
 }
 
 #[derive(Debug, Error)]
@@ -36,6 +52,8 @@ pub enum RunError {
     ThreadPool { threads: usize, message: String },
     #[error(transparent)]
     Store(#[from] WriteError),
+    #[error("interrupted")]
+    Cancelled,
 }
 
 /// Where a run finds the seeds an earlier run finished, and keeps those it finishes.
@@ -187,10 +205,13 @@ pub fn run_resuming(
     };
     let warn = |warning: &str| progress.suspend(|| eprintln!("warning: {warning}"));
     let started = Instant::now();
-    let run_all = || -> Result<Vec<Vec<_>>, WriteError> {
+    let run_all = || -> Result<Vec<Vec<_>>, RunError> {
         seeds
             .par_iter()
             .map(|&seed| {
+                if options.cancelled() {
+                    return Err(RunError::Cancelled);
+                }
                 let seed = Seed(seed);
                 let interest = observer.map_or(Interest::None, |o| o.interest(seed));
                 // A seed to observe whose stored scores are not all there runs every solver, so
@@ -227,7 +248,7 @@ pub fn run_resuming(
                 if let Some(seed_observer) = seed_observer {
                     seed_observer.close(&warn);
                 }
-                per_solver
+                Ok(per_solver?)
             })
             .collect()
     };

@@ -30,8 +30,25 @@ pub struct ProgramId(u64);
 
 impl ProgramId {
     pub fn of_running_executable() -> io::Result<Self> {
-        let exe = std::env::current_exe()?;
-        Ok(Self(fnv1a64(&fs::read(exe)?)))
+        Self::of_file(&std::env::current_exe()?)
+    }
+
+    /// A hash of the file the code runs from (the Python extension module, whose interpreter is
+    /// the running executable).
+    pub fn of_file(path: &Path) -> io::Result<Self> {
+        Ok(Self(fnv1a64(&fs::read(path)?)))
+    }
+
+    /// This program running planners that it cannot hash (Python planners), each named by what
+    /// identifies it, e.g. its qualified name and version: any change of a name is another
+    /// program.
+    pub fn with(self, identities: &[String]) -> Self {
+        let mut description = format!("{:016x}", self.0);
+        for identity in identities {
+            description.push('\n');
+            description.push_str(identity);
+        }
+        Self(fnv1a64(description.as_bytes()))
     }
 }
 

@@ -81,6 +81,10 @@ pub enum PlanError {
     /// The belief or the chosen input is not finite; the text says which.
     #[error("the planner produced no finite input: {0}")]
     NonFinite(String),
+    /// A planner written outside Rust raised an error or answered something that is not a plan
+    /// (the Python bindings); the text is its message.
+    #[error("{0}")]
+    Failed(String),
 }
 
 /// A receding-horizon planner: one input per step from the current belief (docs/spec.md §4).
