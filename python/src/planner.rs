@@ -194,12 +194,13 @@ fn plan_from(answer: &Bound<'_, PyAny>) -> Result<RustPlan, String> {
     }
     vector_from_py(answer, "the action plan returned")
         .map(RustPlan::not_iterative)
-        .map_err(|e| e.to_string())
+        .map_err(|e| e.value(answer.py()).to_string())
 }
 
 /// One of the built-in planners (``bilqr``, ``mpc``, ``random``), built from a planner's
 /// context with the experiment's settings, for a Python planner to forward to or compare with.
-/// It plans with the GIL released. ``random`` draws from a stream seeded by ``rng``'s first call.
+/// It plans with the GIL released. ``random`` draws from a ChaCha stream seeded by one raw draw
+/// of the first ``rng`` it is given.
 #[pyclass(module = "miac", name = "BuiltinPlanner")]
 pub struct BuiltinPlanner {
     planner: Mutex<Box<dyn Planner>>,
@@ -248,7 +249,10 @@ impl BuiltinPlanner {
         {
             let mut stream = self.rng.lock().expect("not poisoned");
             if stream.is_none() {
-                let seed: u64 = rng.call_method1("integers", (0u64, u64::MAX))?.extract()?;
+                let seed: u64 = rng
+                    .getattr("bit_generator")?
+                    .call_method0("random_raw")?
+                    .extract()?;
                 *stream = Some(ChaCha20Rng::seed_from_u64(seed));
             }
         }
