@@ -97,6 +97,8 @@ class Results:
         paired: one dict per (solver, metric) against the reference: ``common``, ``better``,
             ``worse`` seeds and the exact sign test's ``p_value``.
         summary_markdown: ``summary.md`` as the CLI writes it.
+        planning_seconds_per_step: wall time in ``plan`` per step, by solver (it differs from run
+            to run, so it is kept apart from the results, as in ``timings.json``).
         out: the folder the files were written to, or ``None``.
     """
 
@@ -113,6 +115,9 @@ class Results:
         self.summary_markdown: str = raw["summary_markdown"]
         self.timing_markdown: str = raw["timing_markdown"]
         self.wall_seconds: float = raw["wall_seconds"]
+        self.planning_seconds_per_step: Dict[str, Optional[float]] = raw[
+            "planning_seconds_per_step"
+        ]
         out = raw.get("out")
         self.out: Optional[str] = None if out is None else os.fspath(out)
 

@@ -146,6 +146,18 @@ fn results_to_py<'py>(
     )?;
     d.set_item("timing_markdown", output::timing_markdown(results))?;
     d.set_item("wall_seconds", results.wall_time.as_secs_f64())?;
+    let planning = PyDict::new(py);
+    for (solver, scored) in results.scored() {
+        let seconds: f64 = scored
+            .planning_time
+            .iter()
+            .flatten()
+            .map(Duration::as_secs_f64)
+            .sum();
+        let steps: usize = scored.seeds.iter().map(|s| s.steps_completed).sum();
+        planning.set_item(solver, (steps > 0).then(|| seconds / steps as f64))?;
+    }
+    d.set_item("planning_seconds_per_step", planning)?;
     let summary = PyList::empty(py);
     for solver in &results.solvers {
         let row = PyDict::new(py);

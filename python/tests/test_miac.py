@@ -148,6 +148,39 @@ def test_bad_input_is_a_miac_error_with_the_cli_message():
         miac.run(CELL, planners={"mine+kalman": Uniform})
 
 
+def test_ctrl_c_stops_a_run_cleanly(tmp_path):
+    """SIGINT raises KeyboardInterrupt once the running seeds end; no result file is written."""
+    import signal
+    import sys
+    import textwrap
+
+    script = textwrap.dedent(
+        f"""
+        import sys, miac, numpy as np
+        class Slow:
+            def __init__(self, context):
+                self.na = context.plant.na
+            def plan(self, belief, step, rng):
+                return np.zeros(self.na)
+        print("started", flush=True)
+        miac.run({str(MIAC_CELL)!r}, seeds=100000, solvers=["bilqr", "slow+ekf"],
+                 planners={{"slow+ekf": Slow}}, out={str(tmp_path / "out")!r}, threads=2)
+        """
+    )
+    child = subprocess.Popen(
+        [sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    assert child.stdout.readline().strip() == "started"
+    import time
+
+    time.sleep(3)
+    child.send_signal(signal.SIGINT)
+    _, stderr = child.communicate(timeout=120)
+    assert child.returncode != 0
+    assert "KeyboardInterrupt" in stderr
+    assert not (tmp_path / "out" / "seeds.json").exists()
+
+
 def test_a_factory_may_say_not_applicable():
     def factory(context):
         raise miac.NotApplicable("needs full observation")
