@@ -301,3 +301,17 @@ def test_env_failure_terminates_with_the_harness_message():
     _, _, terminated, truncated, info = env.step(np.array([1e9]))
     assert terminated and not truncated
     assert info["failure"].startswith("step 0: the action [1000000000.0] is outside the bounds")
+
+
+def test_the_readmes_planner_runs_beside_bilqr_with_a_paired_test(tmp_path, monkeypatch, capsys):
+    readme = (ROOT / "README.md").read_text()
+    section = readme[readme.index("## From Python"):]
+    block = section[section.index("```python\n") + len("```python\n"):]
+    block = block[: block.index("```")]
+    assert 'out="results/sine"' in block
+    monkeypatch.chdir(ROOT)
+    exec(block.replace('out="results/sine"', f"out={str(tmp_path)!r}"), {})
+    summary = (tmp_path / "summary.md").read_text()
+    assert "| sine+ekf | " in summary and "| bilqr | " in summary
+    assert "## Paired against bilqr" in summary
+    assert summary in capsys.readouterr().out
