@@ -174,6 +174,7 @@ def run(
     out: Union[None, str, "os.PathLike[str]"] = None,
     threads: Optional[int] = None,
     progress: bool = False,
+    record: Union[None, str, "os.PathLike[str]"] = None,
 ) -> Results:
     """Runs every solver of an experiment on its seeds, as ``miac run`` does.
 
@@ -191,6 +192,8 @@ def run(
         threads: threads of a local pool (default: one per core). The results do not depend on
             it; Python planners take turns on the GIL, built-in solvers run in parallel.
         progress: shows the CLI's progress bar on stderr.
+        record: streams each seed's rollouts to ``<record>/<name>-seed-<k>.rrd`` (Rerun), as
+            ``--record``; only in a wheel built with the ``record`` feature (docs/python.md).
 
     Raises:
         MiacError: with the CLI's one-line message, for any bad input.
@@ -207,6 +210,7 @@ def run(
         out=None if out is None else os.fspath(out),
         threads=threads,
         progress=progress,
+        record=None if record is None else os.fspath(record),
     )
     return Results(raw)
 
@@ -220,6 +224,7 @@ def sweep(
     shard: Optional[str] = None,
     merge: bool = False,
     progress: bool = False,
+    record: Union[None, str, "os.PathLike[str]"] = None,
 ) -> SweepResults:
     """Runs every point of a sweep file, as ``miac sweep`` does, resuming from per-seed files.
 
@@ -238,6 +243,7 @@ def sweep(
         shard: ``"I/N"``: runs only that shard's (point, seed) units.
         merge: runs nothing; writes the tables from the shards' per-seed files.
         progress: shows the CLI's progress bar on stderr.
+        record: Rerun recordings, as for :func:`run`.
 
     Raises:
         MiacError: with the CLI's one-line message.
@@ -255,6 +261,7 @@ def sweep(
         shard=shard,
         merge=merge,
         progress=progress,
+        record=None if record is None else os.fspath(record),
     )
     return SweepResults(raw)
 

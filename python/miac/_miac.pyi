@@ -161,6 +161,7 @@ def run(
     out: Optional[str] = None,
     threads: Optional[int] = None,
     progress: bool = False,
+    record: Optional[str] = None,
 ) -> Dict[str, Any]: ...
 def sweep(
     file: str,
@@ -172,4 +173,5 @@ def sweep(
     shard: Optional[str] = None,
     merge: bool = False,
     progress: bool = False,
+    record: Optional[str] = None,
 ) -> Dict[str, Any]: ...

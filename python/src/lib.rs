@@ -18,7 +18,9 @@ use harness::experiment::{Experiment, file_name_of, load_experiment};
 use harness::output;
 use harness::paired::PairedComparison;
 use harness::registry::Registry;
-use harness::run::{ExperimentResults, NoObservers, NoStore, RunOptions, run_observed};
+use harness::run::{
+    ExperimentResults, NoObservers, NoStore, ObserveRuns, RunOptions, run_observed,
+};
 use harness::score::Metric;
 use harness::seed_files::ProgramId;
 use harness::shards::Shard;
@@ -212,6 +214,37 @@ fn results_to_py<'py>(
     Ok(d)
 }
 
+/// Rerun recordings of every seed into `record` (feature `record`), else none.
+#[cfg(feature = "record")]
+type Recordings = harness::Recordings;
+#[cfg(not(feature = "record"))]
+type Recordings = std::convert::Infallible;
+
+fn recordings(record: Option<PathBuf>) -> PyResult<Option<Recordings>> {
+    #[cfg(feature = "record")]
+    {
+        Ok(record.map(|dir| harness::Recordings::new(harness::RecordOptions { dir, seeds: None })))
+    }
+    #[cfg(not(feature = "record"))]
+    match record {
+        None => Ok(None),
+        Some(_) => Err(miac_error(
+            "record: this build of miac has no recordings; reinstall it with \
+             MATURIN_PEP517_ARGS=\"--features record\" pip install ./python",
+        )),
+    }
+}
+
+fn observers(recordings: &Option<Recordings>) -> &dyn ObserveRuns {
+    match recordings {
+        #[cfg(feature = "record")]
+        Some(recordings) => recordings,
+        #[cfg(not(feature = "record"))]
+        Some(never) => match *never {},
+        None => &NoObservers,
+    }
+}
+
 fn run_options(threads: Option<usize>, progress: bool) -> PyResult<(RunOptions, Arc<AtomicBool>)> {
     if threads == Some(0) {
         return Err(PyValueError::new_err(
@@ -232,7 +265,7 @@ fn run_options(threads: Option<usize>, progress: bool) -> PyResult<(RunOptions, 
 
 /// Runs an experiment as `miac run` does; see `miac.run`.
 #[pyfunction]
-#[pyo3(signature = (kind, value, seeds=None, solvers=None, planners=None, reference=None, out=None, threads=None, progress=false))]
+#[pyo3(signature = (kind, value, seeds=None, solvers=None, planners=None, reference=None, out=None, threads=None, progress=false, record=None))]
 #[allow(clippy::too_many_arguments)]
 fn run<'py>(
     py: Python<'py>,
@@ -245,8 +278,10 @@ fn run<'py>(
     out: Option<PathBuf>,
     threads: Option<usize>,
     progress: bool,
+    record: Option<PathBuf>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let registry = planner::registry_with(planners.as_ref())?;
+    let recordings = recordings(record)?;
     let mut experiment = load(kind, value, &registry, seeds)?;
     if let Some(solvers) = solvers {
         experiment
@@ -265,7 +300,13 @@ fn run<'py>(
         .transpose()
         .map_err(miac_error)?;
     let results = interruptible(py, &cancel, || {
-        run_observed(&experiment, &registry, &options, &NoStore, &NoObservers)
+        run_observed(
+            &experiment,
+            &registry,
+            &options,
+            &NoStore,
+            observers(&recordings),
+        )
     })?
     .map_err(miac_error)?;
     if let Some(out) = &out {
@@ -288,7 +329,7 @@ fn program_id(py: Python<'_>, identities: &[String]) -> PyResult<ProgramId> {
 
 /// Runs a sweep as `miac sweep` does; see `miac.sweep`.
 #[pyfunction(name = "sweep")]
-#[pyo3(signature = (file, seeds=None, planners=None, identities=Vec::new(), out=None, threads=None, shard=None, merge=false, progress=false))]
+#[pyo3(signature = (file, seeds=None, planners=None, identities=Vec::new(), out=None, threads=None, shard=None, merge=false, progress=false, record=None))]
 #[allow(clippy::too_many_arguments)]
 fn run_sweep<'py>(
     py: Python<'py>,
@@ -301,8 +342,10 @@ fn run_sweep<'py>(
     shard: Option<&str>,
     merge: bool,
     progress: bool,
+    record: Option<PathBuf>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let registry = planner::registry_with(planners.as_ref())?;
+    let recordings = recordings(record)?;
     let loaded = sweep::load_sweep(&file, &registry, seeds).map_err(miac_error)?;
     let (mut run, cancel) = run_options(threads, progress)?;
     run.program = Some(program_id(py, &identities)?);
@@ -324,7 +367,7 @@ fn run_sweep<'py>(
         part,
     };
     let done = interruptible(py, &cancel, || {
-        sweep::run_sweep(loaded, &options, &registry, &NoObservers)
+        sweep::run_sweep(loaded, &options, &registry, observers(&recordings))
     })?
     .map_err(miac_error)?;
     let d = PyDict::new(py);
