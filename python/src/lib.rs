@@ -14,7 +14,7 @@ use std::sync::mpsc::{self, RecvTimeoutError};
 use std::time::Duration;
 
 use harness::batch::Part;
-use harness::experiment::{Experiment, file_name_of, load_experiment};
+use harness::experiment::{ConfigError, Experiment, file_name_of, load_experiment};
 use harness::output;
 use harness::paired::PairedComparison;
 use harness::registry::Registry;
@@ -70,9 +70,11 @@ fn load(kind: &str, value: &str, registry: &Registry, seeds: Option<u32>) -> PyR
             )));
         }
     };
-    let mut experiment = Experiment::from_toml(&text, registry).map_err(miac_error)?;
+    // As the CLI names the file at fault, an experiment given in memory is `experiment`.
+    let in_memory = |e: ConfigError| miac_error(format!("experiment: {e}"));
+    let mut experiment = Experiment::from_toml(&text, registry).map_err(in_memory)?;
     if let Some(seeds) = seeds {
-        experiment.set_seeds(seeds).map_err(miac_error)?;
+        experiment.set_seeds(seeds).map_err(in_memory)?;
     }
     Ok(experiment)
 }

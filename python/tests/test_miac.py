@@ -146,6 +146,17 @@ def test_bad_input_is_a_miac_error_with_the_cli_message():
         miac.run("/nonexistent.toml")
     with pytest.raises(ValueError, match=r"PLANNER\+ESTIMATOR"):
         miac.run(CELL, planners={"mine+kalman": Uniform})
+    with pytest.raises(miac.MiacError, match=r"^experiment: top level: missing field `domain`"):
+        miac.run({"name": "x"})
+
+
+def test_recordings_need_the_record_feature(tmp_path):
+    try:
+        miac.run(CELL, seeds=1, solvers=["random+ekf"], record=tmp_path)
+    except miac.MiacError as e:
+        assert str(e).startswith("record: this build of miac has no recordings")
+    else:
+        assert any(p.suffix == ".rrd" for p in tmp_path.iterdir())
 
 
 def test_ctrl_c_stops_a_run_cleanly(tmp_path):
