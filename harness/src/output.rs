@@ -124,10 +124,7 @@ struct NotApplicableRow<'a> {
     reason: String,
 }
 
-pub fn seeds_json(
-    experiment: &Experiment,
-    results: &ExperimentResults,
-) -> io::Result<String> {
+pub fn seeds_json(experiment: &Experiment, results: &ExperimentResults) -> io::Result<String> {
     #[derive(Serialize)]
     struct SeedsFile<'a> {
         #[serde(flatten)]
