@@ -5,6 +5,9 @@
 //! side by side, so a seed's observation is open only while they run.
 
 use std::collections::BTreeSet;
+use std::fs;
+use std::io;
+use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -18,8 +21,36 @@ use crate::fs::WriteError;
 use crate::registry::{NotApplicable, Registry, SolverEntry};
 use crate::rollout::{NoObserver, RolloutObserver, rollout};
 use crate::score::{SeedScore, SolverSummary, score_rollout};
-use crate::seed_files::ProgramId;
-use crate::streams::Seed;
+use crate::streams::{Seed, fnv1a64};
+
+/// A hash of the running executable: results of another build of the code are recomputed,
+/// never trusted, since the experiment file alone cannot tell a changed planner.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ProgramId(pub(crate) u64);
+
+impl ProgramId {
+    pub fn of_running_executable() -> io::Result<Self> {
+        Self::of_file(&std::env::current_exe()?)
+    }
+
+    /// A hash of the file the code runs from (the Python extension module, whose interpreter is
+    /// the running executable).
+    pub fn of_file(path: &Path) -> io::Result<Self> {
+        Ok(Self(fnv1a64(&fs::read(path)?)))
+    }
+
+    /// This program running planners that it cannot hash (Python planners), each named by what
+    /// identifies it, e.g. its qualified name and version: any change of a name is another
+    /// program.
+    pub fn with(self, identities: &[String]) -> Self {
+        let mut description = format!("{:016x}", self.0);
+        for identity in identities {
+            description.push('\n');
+            description.push_str(identity);
+        }
+        Self(fnv1a64(description.as_bytes()))
+    }
+}
 
 #[derive(Debug, Clone, Default)]
 pub struct RunOptions {

@@ -23,34 +23,8 @@ pub const SCHEMA: u32 = 1;
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Fingerprint(u64);
 
-/// A hash of the running executable: results of another build of the code are recomputed,
-/// never trusted, since the experiment file alone cannot tell a changed planner.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct ProgramId(u64);
-
-impl ProgramId {
-    pub fn of_running_executable() -> io::Result<Self> {
-        Self::of_file(&std::env::current_exe()?)
-    }
-
-    /// A hash of the file the code runs from (the Python extension module, whose interpreter is
-    /// the running executable).
-    pub fn of_file(path: &Path) -> io::Result<Self> {
-        Ok(Self(fnv1a64(&fs::read(path)?)))
-    }
-
-    /// This program running planners that it cannot hash (Python planners), each named by what
-    /// identifies it, e.g. its qualified name and version: any change of a name is another
-    /// program.
-    pub fn with(self, identities: &[String]) -> Self {
-        let mut description = format!("{:016x}", self.0);
-        for identity in identities {
-            description.push('\n');
-            description.push_str(identity);
-        }
-        Self(fnv1a64(description.as_bytes()))
-    }
-}
+/// Defined with the run options that carry it; fingerprints read it here.
+pub use crate::run::ProgramId;
 
 impl Fingerprint {
     pub fn of(experiment: &Experiment, program: ProgramId) -> Self {
