@@ -81,7 +81,7 @@ pub use registry::{
     NotApplicable, PlannerSettings, Registry, Solver, SolverContext, SolverEntry, SolverSettings,
 };
 pub use rollout::{
-    Failure, FailureKind, NoObserver, Rollout, RolloutObserver, StepRecord, rollout,
+    Episode, Failure, FailureKind, NoObserver, Rollout, RolloutObserver, StepRecord, rollout,
 };
 pub use run::{
     ExperimentResults, Interest, NoObservers, NoStore, ObserveRuns, RunError, RunObserver,

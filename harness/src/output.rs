@@ -225,10 +225,7 @@ struct NotApplicableRow<'a> {
     reason: String,
 }
 
-pub(crate) fn seeds_json(
-    experiment: &Experiment,
-    results: &ExperimentResults,
-) -> io::Result<String> {
+pub fn seeds_json(experiment: &Experiment, results: &ExperimentResults) -> io::Result<String> {
     #[derive(Serialize)]
     struct SeedsFile<'a> {
         #[serde(flatten)]

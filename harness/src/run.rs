@@ -5,7 +5,11 @@
 //! side by side, so a seed's observation is open only while they run.
 
 use std::collections::BTreeSet;
+use std::fs;
+use std::io;
+use std::path::Path;
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use indicatif::{ProgressBar, ProgressStyle};
@@ -19,7 +23,36 @@ use crate::fs::WriteError;
 use crate::registry::{NotApplicable, Registry, SolverEntry};
 use crate::rollout::{NoObserver, Rollout, RolloutObserver, StepRecord, rollout};
 use crate::score::{SeedScore, SolverSummary, score_rollout};
-use crate::streams::Seed;
+use crate::streams::{Seed, fnv1a64};
+
+/// A hash of the running executable: results of another build of the code are recomputed,
+/// never trusted, since the experiment file alone cannot tell a changed planner.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ProgramId(pub(crate) u64);
+
+impl ProgramId {
+    pub fn of_running_executable() -> io::Result<Self> {
+        Self::of_file(&std::env::current_exe()?)
+    }
+
+    /// A hash of the file the code runs from (the Python extension module, whose interpreter is
+    /// the running executable).
+    pub fn of_file(path: &Path) -> io::Result<Self> {
+        Ok(Self(fnv1a64(&fs::read(path)?)))
+    }
+
+    /// This program running planners that it cannot hash (Python planners), each named by what
+    /// identifies it, e.g. its qualified name and version: any change of a name is another
+    /// program.
+    pub fn with(self, identities: &[String]) -> Self {
+        let mut description = format!("{:016x}", self.0);
+        for identity in identities {
+            description.push('\n');
+            description.push_str(identity);
+        }
+        Self(fnv1a64(description.as_bytes()))
+    }
+}
 
 #[derive(Debug, Clone, Default)]
 pub struct RunOptions {
@@ -28,6 +61,20 @@ pub struct RunOptions {
     pub progress: bool,
     /// Runs only these seeds of `0..seeds` (a shard's); `None` runs them all.
     pub only: Option<Arc<BTreeSet<u32>>>,
+    /// Once set, no further seed starts and the run ends with [`RunError::Cancelled`]; the seeds
+    /// already saved stay saved (the Python bindings set it on Ctrl-C).
+    pub cancel: Option<Arc<AtomicBool>>,
+    /// What per-seed files are fingerprinted with; `None`: the running executable. A host
+    /// whose executable is not the code (the Python interpreter) names the code itself.
+    pub program: Option<ProgramId>,
+}
+
+impl RunOptions {
+    fn cancelled(&self) -> bool {
+        self.cancel
+            .as_ref()
+            .is_some_and(|cancel| cancel.load(Ordering::Relaxed))
+    }
 }
 
 #[derive(Debug, Error)]
@@ -38,6 +85,8 @@ pub enum RunError {
     ThreadPool { threads: usize, message: String },
     #[error(transparent)]
     Store(#[from] WriteError),
+    #[error("interrupted")]
+    Cancelled,
 }
 
 /// Where a run finds the seeds an earlier run finished, and keeps those it finishes.
@@ -282,8 +331,11 @@ pub fn run_resuming(
     let outcomes = in_pool(options.threads, || {
         seeds
             .par_iter()
-            .map(|&seed| run.every_solver(Seed(seed)))
-            .collect::<Result<Vec<_>, WriteError>>()
+            .map(|&seed| match options.cancelled() {
+                true => Err(RunError::Cancelled),
+                false => Ok(run.every_solver(Seed(seed))?),
+            })
+            .collect::<Result<Vec<_>, RunError>>()
     })??;
     progress.finish_and_clear();
     Ok(ExperimentResults {

@@ -23,17 +23,8 @@ pub const SCHEMA: u32 = 1;
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Fingerprint(u64);
 
-/// A hash of the running executable: results of another build of the code are recomputed,
-/// never trusted, since the experiment file alone cannot tell a changed planner.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct ProgramId(u64);
-
-impl ProgramId {
-    pub fn of_running_executable() -> io::Result<Self> {
-        let exe = std::env::current_exe()?;
-        Ok(Self(fnv1a64(&fs::read(exe)?)))
-    }
-}
+/// Defined with the run options that carry it; fingerprints read it here.
+pub use crate::run::ProgramId;
 
 impl Fingerprint {
     pub fn of(experiment: &Experiment, program: ProgramId) -> Self {
