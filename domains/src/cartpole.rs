@@ -95,7 +95,8 @@ fn spec(variant: CartPoleVariant) -> PlantSpec {
 
 /// `[p̈, ψ̈]` of the paper's equations, `h = m_c + m_p sin²ψ`.
 fn accelerations<D: DualNumber>(psi: D, omega: D, mass: D, force: D) -> [D; 2] {
-    let (sin, cos) = (psi.sin(), psi.cos());
+    let trig = |v| crate::perturb::ulp_value(crate::perturb::Point::Transcendental, v);
+    let (sin, cos) = (trig(psi.sin()), trig(psi.cos()));
     let h = mass * sin * sin + CART_MASS;
     let omega_sq = omega * omega;
     let cart = (mass * sin * (omega_sq * POLE_LENGTH + cos * GRAVITY) + force) / h;

@@ -11,6 +11,9 @@ pub enum Point {
     PredictedCovariance = 2,
     /// The regression estimator's accumulated information matrix.
     RegressionInformation = 4,
+    /// The values of a plant's transcendental functions (the cart-pole's `sin ψ` and `cos ψ`),
+    /// which another platform's maths library may round differently.
+    Transcendental = 8,
 }
 
 impl Point {
@@ -20,15 +23,17 @@ impl Point {
             Point::PlantStep => "plant step",
             Point::PredictedCovariance => "EKF predicted covariance",
             Point::RegressionInformation => "regression information",
+            Point::Transcendental => "plant sin and cos",
         }
     }
 }
 
 /// Every point, in the order of their bits.
-pub const POINTS: [Point; 3] = [
+pub const POINTS: [Point; 4] = [
     Point::PlantStep,
     Point::PredictedCovariance,
     Point::RegressionInformation,
+    Point::Transcendental,
 ];
 
 #[cfg(feature = "perturb")]
@@ -75,5 +80,17 @@ pub fn ulp(_point: Point, x: f64) -> f64 {
 pub fn ulp_all(point: Point, xs: &mut [f64]) {
     if cfg!(feature = "perturb") {
         xs.iter_mut().for_each(|x| *x = ulp(point, *x));
+    }
+}
+
+/// [`ulp`] on the value of a dual number, its derivatives kept; `d + (ulp(re) − re)` is exactly
+/// `ulp(re)` in its value part.
+#[inline(always)]
+pub fn ulp_value<D: crate::smooth::DualNumber>(point: Point, d: D) -> D {
+    if cfg!(feature = "perturb") {
+        let re = d.re();
+        d + (ulp(point, re) - re)
+    } else {
+        d
     }
 }

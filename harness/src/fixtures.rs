@@ -3,7 +3,9 @@
 //! with its rounding spread: how far its values moved when the fixtures were written and rerun
 //! with one-ulp perturbations ([`domains::perturb`]). A recomputation must agree to within what
 //! rounding can do ([`tolerance`]); a seed whose values jumped is `sensitive` and only its
-//! [`ALWAYS_EXACT`] fields are checked. A change is listed as (cell, solver, seed, metric).
+//! [`ALWAYS_EXACT`] fields are checked, and one whose status or failure changed under a
+//! perturbation is `unstable` and not checked at all. A change is listed as (cell, solver, seed,
+//! metric).
 
 use std::collections::BTreeMap;
 use std::fmt;
@@ -56,6 +58,10 @@ pub const ALWAYS_EXACT: [&str; 6] = ["solver", "seed", "status", "failure", "div
 
 /// The key, in a fixture's header and in each of its rows, of the rounding information.
 const ROUNDING: &str = "rounding";
+
+/// The key, in a row's rounding, of whether a perturbation changed one of its [`ALWAYS_EXACT`]
+/// fields: a status that flips under rounding is not pinned, and the row is not compared.
+const UNSTABLE: &str = "unstable";
 
 #[derive(Debug, Error)]
 pub enum FixtureError {
@@ -198,12 +204,13 @@ pub fn annotate(fixture: &mut Value, runs: &[Value]) {
             row["seed"].as_u64().unwrap_or_default(),
         );
         let mut spread = serde_json::Map::new();
-        let mut sensitive = false;
+        let (mut sensitive, mut unstable) = (false, false);
         for run in &runs {
             let Some(other) = run.get(&key) else {
-                sensitive = true;
+                (sensitive, unstable) = (true, true);
                 continue;
             };
+            unstable |= ALWAYS_EXACT.iter().any(|f| other.get(*f) != row.get(*f));
             for (field, value) in row.iter().filter(|(f, _)| *f != ROUNDING) {
                 let moved = other.get(field);
                 match (value.as_f64(), moved.and_then(Value::as_f64)) {
@@ -219,6 +226,7 @@ pub fn annotate(fixture: &mut Value, runs: &[Value]) {
         }
         let mut rounding = serde_json::Map::new();
         rounding.insert("sensitive".into(), Value::from(sensitive));
+        rounding.insert(UNSTABLE.into(), Value::from(unstable));
         rounding.insert("spread".into(), Value::Object(spread));
         row.insert(ROUNDING.into(), Value::Object(rounding));
     }
@@ -228,6 +236,10 @@ pub fn annotate(fixture: &mut Value, runs: &[Value]) {
             .filter(|r| r[ROUNDING]["sensitive"] == Value::from(sensitive))
             .count()
     };
+    let unstable_rows = results
+        .iter()
+        .filter(|r| r[ROUNDING][UNSTABLE] == Value::Bool(true))
+        .count();
     let header = serde_json::json!({
         "perturbations": perturbations()
             .iter()
@@ -235,10 +247,12 @@ pub fn annotate(fixture: &mut Value, runs: &[Value]) {
             .collect::<Vec<_>>(),
         "sensitive_rows": counted(true),
         "exact_rows": counted(false),
+        "unstable_rows": unstable_rows,
         "rule": format!(
             "a metric ({}) may move by {MARGIN} x its spread + {FLOOR_ULPS} ulp; other fields \
              exactly; a sensitive row (a metric moved by more than {JUMP:e} or another field \
-             changed under a perturbation) is checked only on {}",
+             changed under a perturbation) is checked only on {}; an unstable row (one of those \
+             changed under a perturbation) is not checked",
             METRICS.join(", "),
             ALWAYS_EXACT.join(", ")
         ),
@@ -305,6 +319,9 @@ fn pretty(value: &Value, order: &[String], indent: usize, out: &mut String) {
 /// `Some(0.0)` when it must be equal, else the absolute amount a metric may move.
 pub fn tolerance(row: &serde_json::Map<String, Value>, field: &str) -> Option<f64> {
     let rounding = row.get(ROUNDING);
+    if rounding.is_some_and(|r| r[UNSTABLE] == Value::Bool(true)) {
+        return None;
+    }
     let sensitive = rounding.is_some_and(|r| r["sensitive"] == Value::Bool(true));
     if sensitive && !ALWAYS_EXACT.contains(&field) {
         return None;
@@ -592,7 +609,22 @@ mod tests {
         failed["results"][0]["status"] = json!("failed");
         annotate(&mut branched, &[failed]);
         assert_eq!(branched["results"][0][ROUNDING]["sensitive"], json!(true));
+        assert_eq!(branched["results"][0][ROUNDING][UNSTABLE], json!(true));
         assert_eq!(branched[ROUNDING]["sensitive_rows"], json!(1));
+        assert_eq!(branched[ROUNDING]["unstable_rows"], json!(1));
+        assert_eq!(jumped["results"][0][ROUNDING][UNSTABLE], json!(false));
+    }
+
+    #[test]
+    fn an_unstable_row_is_not_compared_and_a_sensitive_one_is_on_its_status() {
+        let mut unstable = file(json!(0.5), 1);
+        let mut failed = file(json!(0.5), 1);
+        failed["results"][0]["status"] = json!("failed");
+        annotate(&mut unstable, &[failed.clone()]);
+        assert!(compare("cell", &unstable, &failed).is_empty());
+        let mut sensitive = file(json!(0.5), 1);
+        annotate(&mut sensitive, &[file(json!(0.6), 1)]);
+        assert_eq!(compare("cell", &sensitive, &failed).len(), 1);
     }
 
     #[test]

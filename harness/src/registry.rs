@@ -7,8 +7,8 @@ use std::sync::Arc;
 use domains::{Plant, UnknownName};
 use nalgebra::DVector;
 use solvers::{
-    Belief, Bilqr, BilqrSettings, Cost, Ekf, Estimator, Mpc, MpcSettings, Planner, RandomPlanner,
-    Regression,
+    Belief, Bilqr, BilqrSettings, Cost, Estimator, Mpc, MpcSettings, Planner, RandomPlanner,
+    Regression, SquareRootEkf,
 };
 use thiserror::Error;
 
@@ -157,9 +157,9 @@ pub fn random(context: &SolverContext<'_>) -> Result<Box<dyn Planner>, NotApplic
     )))
 }
 
-/// The joint EKF (docs/spec.md §4 "EKF"), starting at the prior.
+/// The joint EKF in square-root form (docs/spec.md §4 "EKF"), starting at the prior.
 pub fn ekf(context: &SolverContext<'_>) -> Result<Box<dyn Estimator>, NotApplicable> {
-    Ok(Box::new(Ekf::new(
+    Ok(Box::new(SquareRootEkf::new(
         Arc::clone(context.plant),
         context.prior.clone(),
     )))
@@ -186,7 +186,7 @@ pub fn ekf_knowing_theta(context: &SolverContext<'_>) -> Result<Box<dyn Estimato
             "the oracle knows θ, which W_θ ≠ 0 would let drift".into(),
         ));
     }
-    Ok(Box::new(Ekf::new(
+    Ok(Box::new(SquareRootEkf::new(
         Arc::clone(context.plant),
         context.prior.clone().knowing_theta(theta.as_slice()),
     )))

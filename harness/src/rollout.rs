@@ -7,9 +7,7 @@ use std::time::{Duration, Instant};
 use domains::{Gaussian, Plant, sample_gaussian};
 use nalgebra::DVector;
 use serde::{Deserialize, Serialize};
-use solvers::{
-    Belief, Estimator, EstimatorError, Plan, PlanError, Planner, Termination, is_positive_definite,
-};
+use solvers::{Belief, Estimator, EstimatorError, Plan, PlanError, Planner, Termination};
 use thiserror::Error;
 
 use crate::experiment::Cell;
@@ -283,7 +281,7 @@ fn check_belief(belief: &Belief) -> Result<(), FailureKind> {
     if !belief.is_finite() {
         return Err(FailureKind::NonFiniteBelief);
     }
-    if !is_positive_definite(&belief.cov) {
+    if !belief.is_positive_definite() {
         return Err(FailureKind::CovarianceNotPositiveDefinite);
     }
     Ok(())

@@ -14,6 +14,10 @@ pub struct Belief {
     /// `Σ`, the joint covariance (n×n).
     pub cov: DMatrix<f64>,
     nx: usize,
+    /// `L` with `Σ = L Lᵀ`, lower triangular, when the estimator keeps one (the square-root
+    /// EKF); definiteness and the density are then read off `L`, which rounding cannot make
+    /// indefinite, rather than off the rounded product `Σ`.
+    pub(crate) factor: Option<DMatrix<f64>>,
 }
 
 /// Why a score cannot be read off a belief.
@@ -27,7 +31,40 @@ pub enum BeliefError {
 impl Belief {
     /// The belief `N(mean, cov)` whose first `nx` entries are the plant state.
     pub fn new(mean: DVector<f64>, cov: DMatrix<f64>, nx: usize) -> Self {
-        Self { mean, cov, nx }
+        Self {
+            mean,
+            cov,
+            nx,
+            factor: None,
+        }
+    }
+
+    /// This belief with the lower-triangular `factor`, `Σ = factor factorᵀ`, kept beside `Σ`.
+    pub(crate) fn with_factor(mut self, factor: DMatrix<f64>) -> Self {
+        self.factor = Some(factor);
+        self
+    }
+
+    /// `L` with `Σ = L Lᵀ`, lower triangular, if the estimator keeps it.
+    pub fn covariance_factor(&self) -> Option<&DMatrix<f64>> {
+        self.factor.as_ref()
+    }
+
+    /// Whether `Σ` is positive definite on the components it is uncertain about (docs/spec.md
+    /// §1's failure test; see [`crate::is_positive_definite`]). With a factor `L`, whether `L` is
+    /// finite with a non-zero diagonal on those components: then `L Lᵀ` is, whatever rounding
+    /// did to the product.
+    pub fn is_positive_definite(&self) -> bool {
+        match &self.factor {
+            Some(l) => {
+                let n = l.ncols();
+                let known = |i: usize| l.row(i).iter().all(|v| *v == 0.0);
+                let triangular_row = |i: usize| (i + 1..n).all(|j| l[(i, j)] == 0.0);
+                l.iter().all(|v| v.is_finite())
+                    && (0..n).all(|i| known(i) || (l[(i, i)] != 0.0 && triangular_row(i)))
+            }
+            None => crate::ekf::is_positive_definite(&self.cov),
+        }
     }
 
     /// The belief equal to a plant's prior, where every episode starts (docs/spec.md §1).
@@ -44,6 +81,7 @@ impl Belief {
         let n = self.mean.len();
         self.cov.view_mut((nx, 0), (n - nx, n)).fill(0.0);
         self.cov.view_mut((0, nx), (n, n - nx)).fill(0.0);
+        self.factor = None;
         self
     }
 
@@ -92,19 +130,31 @@ impl Belief {
 
     /// `log N(θ_true; μθ, Σθθ)`, the full multivariate density (docs/spec.md §5).
     pub fn theta_log_density(&self, theta_true: &[f64]) -> Result<f64, BeliefError> {
-        let chol = self
-            .theta_cov()
-            .into_owned()
-            .cholesky()
+        let l = self
+            .theta_cov_factor()
             .ok_or(BeliefError::ParameterCovarianceNotPositiveDefinite)?;
         let error = DVector::from_column_slice(theta_true) - self.theta_mean();
-        let whitened = chol
-            .l()
+        let whitened = l
             .solve_lower_triangular(&error)
             .expect("Cholesky factor is invertible");
-        let log_det: f64 = chol.l().diagonal().iter().map(|d| 2.0 * d.ln()).sum();
+        let log_det: f64 = l.diagonal().iter().map(|d| 2.0 * d.abs().ln()).sum();
         let k = theta_true.len() as f64;
         Ok(-0.5 * (whitened.norm_squared() + log_det + k * (2.0 * PI).ln()))
+    }
+
+    /// A lower-triangular `M` with `Σθθ = M Mᵀ` and a non-zero diagonal: the Cholesky factor of
+    /// `Σθθ`, or with a factor `L`, `Rᵀ` of the QR factorisation of `Lθᵀ` (`Lθ` the θ rows of
+    /// `L`), so that `Σθθ = Lθ Lθᵀ = Rᵀ R` is never formed.
+    fn theta_cov_factor(&self) -> Option<DMatrix<f64>> {
+        let l = match &self.factor {
+            Some(factor) => {
+                let rows = factor.rows(self.nx, self.ntheta()).transpose();
+                nalgebra::QR::new(rows).unpack_r().transpose()
+            }
+            None => self.theta_cov().into_owned().cholesky()?.unpack(),
+        };
+        let invertible = l.diagonal().iter().all(|d| *d != 0.0 && d.is_finite());
+        invertible.then_some(l)
     }
 
     /// Whether every entry of `μ` and `Σ` is finite.

@@ -154,11 +154,15 @@ impl CovarianceStep {
         );
     }
 
+    /// `C = [∂g/∂x, 0]` at the predicted mean, after `predict_mean`.
+    pub fn observation_jacobian(&mut self, plant: &dyn Plant) {
+        plant.observation_jacobian(&self.predicted_mean.as_slice()[..self.nx], &mut self.gx);
+        copy_block(&mut self.c, (0, 0), &self.gx);
+    }
+
     /// Gain and Joseph-form posterior covariance with `C` at the predicted mean.
     pub fn update_cov(&mut self, plant: &dyn Plant) -> Result<(), EstimatorError> {
-        let nx = self.nx;
-        plant.observation_jacobian(&self.predicted_mean.as_slice()[..nx], &mut self.gx);
-        copy_block(&mut self.c, (0, 0), &self.gx);
+        self.observation_jacobian(plant);
         // S = C Σp Cᵀ + V, and Kᵀ = S⁻¹ C Σp solved in place.
         set_product(
             &mut self.n_ny,

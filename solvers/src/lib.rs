@@ -15,6 +15,7 @@ mod planner;
 mod random;
 mod regression;
 mod settings;
+mod square_root_ekf;
 
 pub use belief::{Belief, BeliefError};
 pub use bilqr::{BeliefDynamics, BeliefStep, Bilqr, VechLayout};
@@ -28,3 +29,4 @@ pub use planner::{Plan, PlanError, PlanReport, Planner, PredictedHorizon, Termin
 pub use random::RandomPlanner;
 pub use regression::{NotApplicable, Regression};
 pub use settings::{BilqrModel, BilqrSettings, MpcSettings, SettingsError};
+pub use square_root_ekf::SquareRootEkf;
