@@ -378,6 +378,8 @@ struct Paired {
     /// Per update while the Joseph form has needed no repair: [`Self::difference`] and whether
     /// the square-root Σ has a Cholesky factor.
     compared: Vec<(f64, bool)>,
+    /// Updates after which the square-root belief was not positive definite by its factor.
+    square_root_indefinite: usize,
 }
 
 impl Paired {
@@ -388,6 +390,7 @@ impl Paired {
             joseph_failure: None,
             square_root_failure: None,
             compared: Vec::new(),
+            square_root_indefinite: 0,
         }
     }
 
@@ -427,6 +430,8 @@ impl Estimator for Paired {
         }
         if self.square_root_failure.is_none() {
             self.square_root_failure = self.square_root.update(a, o).err();
+            self.square_root_indefinite +=
+                usize::from(!self.square_root.belief().is_positive_definite());
         }
         if self.joseph_failure.is_none()
             && self.square_root_failure.is_none()
@@ -513,4 +518,36 @@ fn square_root_ekf_equals_joseph_ekf_on_healthy_seeds_and_never_fails() {
     println!("the Joseph EKF repaired or failed on: {joseph_failed:?}");
     println!("the square-root EKF failed on: {square_root_failed:?}");
     assert!(compared > 5 * 150 * 25, "only {compared} updates compared");
+}
+
+/// A seed where the Joseph form needs its repair and the square-root form does not: the
+/// partially observed aircraft, random inputs, seed 84 over 60 steps, whose states grow to 3.6e8
+/// (diverged, still scored). The Joseph update leaves Σ indefinite in its last bits and is
+/// repaired; the square-root EKF's factor stays finite and triangular with a non-zero diagonal
+/// at every step, with no repair and no failure.
+#[test]
+fn square_root_ekf_needs_no_repair_where_the_joseph_form_does() {
+    let plant: Arc<dyn Plant> =
+        Arc::from(build_plant(Domain::Aircraft, Observability::Partial).unwrap());
+    let spec = plant.spec();
+    let mut planner = RandomPlanner::new(spec.bounds.clone());
+    let mut paired = Paired::new(&plant, Belief::from_prior(&spec.prior, spec.dims.nx));
+    let mut on_update = |_: usize, _: &DVector<f64>, _: &dyn Estimator| {};
+    let outcome = rollout_observed(
+        plant.as_ref(),
+        &mut planner,
+        &mut paired,
+        &miac_cost(plant.as_ref()),
+        84,
+        60,
+        &mut on_update,
+    );
+    assert_eq!(paired.square_root_failure, None);
+    assert_eq!(paired.square_root_indefinite, 0);
+    assert!(
+        paired.joseph.covariance_repairs() > 0,
+        "the Joseph form needed no repair"
+    );
+    assert!(outcome.max_abs_state > DIVERGENCE_THRESHOLD);
+    assert_eq!(paired.square_root.covariance_repairs(), 0);
 }
