@@ -140,11 +140,15 @@ pub fn write_all(
     Ok(computed.len())
 }
 
-/// The one-ulp perturbations whose spreads a fixture stores: each point, up and down.
-pub fn perturbations() -> Vec<(Point, bool)> {
+/// The one-ulp perturbations whose spreads a fixture stores: each point, up and down, and every
+/// point at once, up and down (another machine rounds differently in many places at once, and on
+/// chaotic seeds the moves of a combination are not the largest of its parts').
+pub fn perturbations() -> Vec<(Vec<Point>, bool)> {
     POINTS
         .iter()
-        .flat_map(|&p| [(p, true), (p, false)])
+        .map(|&p| vec![p])
+        .chain([POINTS.to_vec()])
+        .flat_map(|points| [(points.clone(), true), (points, false)])
         .collect()
 }
 
@@ -156,8 +160,8 @@ fn compute_with_spreads(
     domains::perturb::set(&[], true);
     let baseline = compute_all(experiments, registry)?;
     let mut perturbed = Vec::new();
-    for (point, up) in perturbations() {
-        domains::perturb::set(&[point], up);
+    for (points, up) in perturbations() {
+        domains::perturb::set(&points, up);
         let run = compute_all(experiments, registry);
         domains::perturb::set(&[], true);
         perturbed.push(run?);
@@ -243,7 +247,10 @@ pub fn annotate(fixture: &mut Value, runs: &[Value]) {
     let header = serde_json::json!({
         "perturbations": perturbations()
             .iter()
-            .map(|(p, up)| format!("{} {}", p.name(), if *up { "+1 ulp" } else { "-1 ulp" }))
+            .map(|(points, up)| {
+                let names: Vec<&str> = points.iter().map(|p| p.name()).collect();
+                format!("{} {}", names.join(" and "), if *up { "+1 ulp" } else { "-1 ulp" })
+            })
             .collect::<Vec<_>>(),
         "sensitive_rows": counted(true),
         "exact_rows": counted(false),

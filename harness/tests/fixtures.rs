@@ -2,8 +2,8 @@
 //! rounding can do to each value (its stored spread under one-ulp perturbations, with a margin),
 //! sensitive seeds on their status, failure and divergence only; and the comparison has teeth: a
 //! looser BiLQR tolerance is reported, seed by seed. Built with `--features perturb`, both tests
-//! run with every perturbation point moved one ulp up at once, a combination the stored spreads
-//! did not measure. Regenerate after an intended change:
+//! run with every perturbation point moved one ulp up at once (since issue 33 one of the measured
+//! perturbations: a real change must still show through it). Regenerate after an intended change:
 //! `cargo run -p harness --features perturb --bin miac -- fixtures --write`.
 
 use std::path::{Path, PathBuf};
