@@ -3,7 +3,9 @@
 //! with its rounding spread: how far its values moved when the fixtures were written and rerun
 //! with one-ulp perturbations ([`domains::perturb`]). A recomputation must agree to within what
 //! rounding can do ([`tolerance`]); a seed whose values jumped is `sensitive` and only its
-//! [`Comparison::AlwaysExact`] fields are checked. A change is listed as (cell, solver, seed, metric).
+//! [`Comparison::AlwaysExact`] fields are checked, and one whose status or failure changed under
+//! a perturbation is `unstable` and not checked at all. A change is listed as (cell, solver, seed,
+//! metric).
 
 use std::collections::BTreeMap;
 use std::fmt;
@@ -59,6 +61,10 @@ fn keys_compared(how: Comparison) -> String {
 
 /// The key, in a fixture's header and in each of its rows, of the rounding information.
 const ROUNDING: &str = "rounding";
+
+/// The key, in a row's rounding, of whether a perturbation changed one of its
+/// [`Comparison::AlwaysExact`] fields: a status that flips under rounding is not pinned, and the row is not compared.
+const UNSTABLE: &str = "unstable";
 
 #[derive(Debug, Error)]
 pub enum FixtureError {
@@ -137,11 +143,15 @@ pub fn write_all(
     Ok(computed.len())
 }
 
-/// The one-ulp perturbations whose spreads a fixture stores: each point, up and down.
-pub fn perturbations() -> Vec<(Point, bool)> {
+/// The one-ulp perturbations whose spreads a fixture stores: each point, up and down, and every
+/// point at once, up and down (another machine rounds differently in many places at once, and on
+/// chaotic seeds the moves of a combination are not the largest of its parts').
+pub fn perturbations() -> Vec<(Vec<Point>, bool)> {
     POINTS
         .iter()
-        .flat_map(|&p| [(p, true), (p, false)])
+        .map(|&p| vec![p])
+        .chain([POINTS.to_vec()])
+        .flat_map(|points| [(points.clone(), true), (points, false)])
         .collect()
 }
 
@@ -153,8 +163,8 @@ fn compute_with_spreads(
     domains::perturb::set(&[], true);
     let baseline = compute_all(experiments, registry)?;
     let mut perturbed = Vec::new();
-    for (point, up) in perturbations() {
-        domains::perturb::set(&[point], up);
+    for (points, up) in perturbations() {
+        domains::perturb::set(&points, up);
         let run = compute_all(experiments, registry);
         domains::perturb::set(&[], true);
         perturbed.push(run?);
@@ -201,12 +211,16 @@ pub fn annotate(fixture: &mut Value, runs: &[Value]) {
             row["seed"].as_u64().unwrap_or_default(),
         );
         let mut spread = serde_json::Map::new();
-        let mut sensitive = false;
+        let (mut sensitive, mut unstable) = (false, false);
         for run in &runs {
             let Some(other) = run.get(&key) else {
-                sensitive = true;
+                (sensitive, unstable) = (true, true);
                 continue;
             };
+            unstable |= SeedField::ALL
+                .into_iter()
+                .filter(|f| f.comparison() == Comparison::AlwaysExact)
+                .any(|f| other.get(f.key()) != row.get(f.key()));
             for (field, value) in row.iter().filter(|(f, _)| *f != ROUNDING) {
                 let moved = other.get(field);
                 match (value.as_f64(), moved.and_then(Value::as_f64)) {
@@ -222,6 +236,7 @@ pub fn annotate(fixture: &mut Value, runs: &[Value]) {
         }
         let mut rounding = serde_json::Map::new();
         rounding.insert("sensitive".into(), Value::from(sensitive));
+        rounding.insert(UNSTABLE.into(), Value::from(unstable));
         rounding.insert("spread".into(), Value::Object(spread));
         row.insert(ROUNDING.into(), Value::Object(rounding));
     }
@@ -231,20 +246,29 @@ pub fn annotate(fixture: &mut Value, runs: &[Value]) {
             .filter(|r| r[ROUNDING]["sensitive"] == Value::from(sensitive))
             .count()
     };
+    let unstable_rows = results
+        .iter()
+        .filter(|r| r[ROUNDING][UNSTABLE] == Value::Bool(true))
+        .count();
     let header = serde_json::json!({
         "perturbations": perturbations()
             .iter()
-            .map(|(p, up)| {
-                let sign = if *up { "+1 ulp" } else { "-1 ulp" };
-                format!("{} {sign}", solvers::perturbation_name(*p))
+            .map(|(points, up)| {
+                let names: Vec<&str> = points
+                    .iter()
+                    .map(|p| solvers::perturbation_name(*p))
+                    .collect();
+                format!("{} {}", names.join(" and "), if *up { "+1 ulp" } else { "-1 ulp" })
             })
             .collect::<Vec<_>>(),
         "sensitive_rows": counted(true),
         "exact_rows": counted(false),
+        "unstable_rows": unstable_rows,
         "rule": format!(
             "a metric ({}) may move by {MARGIN} x its spread + {FLOOR_ULPS} ulp; other fields \
              exactly; a sensitive row (a metric moved by more than {JUMP:e} or another field \
-             changed under a perturbation) is checked only on {}",
+             changed under a perturbation) is checked only on {}; an unstable row (one of those \
+             changed under a perturbation) is not checked",
             keys_compared(Comparison::WithinSpread),
             keys_compared(Comparison::AlwaysExact)
         ),
@@ -311,6 +335,9 @@ fn pretty(value: &Value, order: &[String], indent: usize, out: &mut String) {
 /// `Some(0.0)` when it must be equal, else the absolute amount a metric may move.
 pub fn tolerance(row: &serde_json::Map<String, Value>, field: &str) -> Option<f64> {
     let rounding = row.get(ROUNDING);
+    if rounding.is_some_and(|r| r[UNSTABLE] == Value::Bool(true)) {
+        return None;
+    }
     let sensitive = rounding.is_some_and(|r| r["sensitive"] == Value::Bool(true));
     let how = comparison(field);
     if sensitive && how != Comparison::AlwaysExact {
@@ -599,7 +626,22 @@ mod tests {
         failed["results"][0]["status"] = json!("failed");
         annotate(&mut branched, &[failed]);
         assert_eq!(branched["results"][0][ROUNDING]["sensitive"], json!(true));
+        assert_eq!(branched["results"][0][ROUNDING][UNSTABLE], json!(true));
         assert_eq!(branched[ROUNDING]["sensitive_rows"], json!(1));
+        assert_eq!(branched[ROUNDING]["unstable_rows"], json!(1));
+        assert_eq!(jumped["results"][0][ROUNDING][UNSTABLE], json!(false));
+    }
+
+    #[test]
+    fn an_unstable_row_is_not_compared_and_a_sensitive_one_is_on_its_status() {
+        let mut unstable = file(json!(0.5), 1);
+        let mut failed = file(json!(0.5), 1);
+        failed["results"][0]["status"] = json!("failed");
+        annotate(&mut unstable, &[failed.clone()]);
+        assert!(compare("cell", &unstable, &failed).is_empty());
+        let mut sensitive = file(json!(0.5), 1);
+        annotate(&mut sensitive, &[file(json!(0.6), 1)]);
+        assert_eq!(compare("cell", &sensitive, &failed).len(), 1);
     }
 
     #[test]

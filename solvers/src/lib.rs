@@ -16,6 +16,7 @@ mod planner;
 mod random;
 mod regression;
 mod settings;
+mod square_root_ekf;
 
 pub use belief::{Belief, BeliefError};
 pub use bilqr::{BeliefDynamics, BeliefStep, Bilqr, VechLayout};
@@ -30,3 +31,4 @@ pub use planner::{Plan, PlanError, PlanReport, Planner, PredictedHorizon, Termin
 pub use random::RandomPlanner;
 pub use regression::{NotApplicable, Regression};
 pub use settings::{BilqrModel, BilqrSettings, MpcSettings, SettingsError};
+pub use square_root_ekf::SquareRootEkf;

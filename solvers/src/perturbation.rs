@@ -14,5 +14,8 @@ pub fn perturbation_name(point: Point) -> &'static str {
         Point::PredictedCovariance => "EKF predicted covariance",
         // The regression estimator's accumulated information matrix (`Regression::update`).
         Point::RegressionInformation => "regression information",
+        // A plant's transcendental functions (the cart-pole's `sin ψ`, `cos ψ`): another
+        // platform's maths library may round them differently.
+        Point::Transcendental => "plant sin and cos",
     }
 }
