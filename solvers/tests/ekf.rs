@@ -460,10 +460,10 @@ impl Estimator for Paired {
 fn square_root_ekf_equals_joseph_ekf_on_healthy_seeds_and_never_fails() {
     let (mut compared, mut worst, mut worst_longer) = (0, 0.0_f64, 0.0_f64);
     let (mut joseph_failed, mut square_root_failed) = (Vec::new(), Vec::new());
-    for plant in catalogue_plants() {
+    for (domain, plant) in catalogue_plants() {
         let spec = plant.spec();
         let name = spec.name.clone();
-        let cost = miac_cost(plant.as_ref());
+        let cost = Cost::miac(domain, spec.goal.clone());
         for steps in [spec.episode_length, 2 * spec.episode_length] {
             for seed in 0..150 {
                 let mut planner = RandomPlanner::new(spec.bounds.clone());
@@ -536,7 +536,7 @@ fn square_root_ekf_needs_no_repair_where_the_joseph_form_does() {
         plant.as_ref(),
         &mut planner,
         &mut paired,
-        &miac_cost(plant.as_ref()),
+        &Cost::miac(Domain::Aircraft, spec.goal.clone()),
         84,
         60,
         &mut on_update,
