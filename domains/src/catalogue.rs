@@ -3,6 +3,7 @@
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
+use crate::suite::{DiffDrive, MassSpringDamper, Quadrotor, TwoLinkArm};
 use crate::{Aircraft, CartPole, CartPoleVariant, Plant};
 
 /// A plant family, named `domain` in an experiment file; [`Domain::all`] lists them.
@@ -21,6 +22,14 @@ pub enum Domain {
     Aircraft,
     /// `aircraft-trim`, the aircraft held at trim, full observation only (docs/spec.md §2.2).
     AircraftTrim,
+    /// `mass-spring-damper`, unknown stiffness and damping (docs/spec.md §2.4).
+    MassSpringDamper,
+    /// `quadrotor`, the planar quadrotor with unknown mass and inertia (docs/spec.md §2.5).
+    Quadrotor,
+    /// `two-link-arm`, unknown payload and joint friction (docs/spec.md §2.6).
+    TwoLinkArm,
+    /// `diff-drive`, unknown wheel radius and axle length (docs/spec.md §2.7).
+    DiffDrive,
 }
 
 /// What the plant's observation `g(x)` shows, named `observability` in an experiment file.
@@ -30,7 +39,8 @@ pub enum Domain {
 pub enum Observability {
     /// Every state is observed.
     Full,
-    /// Only the leading states are observed (the cart-pole's `[p, ψ]`, the aircraft's `x[0..3]`).
+    /// Only the leading states are observed (the cart-pole's `[p, ψ]`, the aircraft's `x[0..3]`,
+    /// the suite plants' positions or angles).
     Partial,
 }
 
@@ -96,5 +106,9 @@ pub fn build_plant(
                 known: "full (aircraft-trim is defined with full observation only)".into(),
             });
         }
+        Domain::MassSpringDamper => Box::new(MassSpringDamper::plant(full)),
+        Domain::Quadrotor => Box::new(Quadrotor::plant(full)),
+        Domain::TwoLinkArm => Box::new(TwoLinkArm::plant(full)),
+        Domain::DiffDrive => Box::new(DiffDrive::plant(full)),
     })
 }

@@ -13,6 +13,7 @@ mod linear;
 pub mod perturb;
 mod plant;
 mod smooth;
+mod suite;
 
 pub use aircraft::Aircraft;
 pub use bilinear::BilinearPlant;
@@ -25,3 +26,4 @@ pub use plant::{
     ThirdDerivativesUnavailable, sample_gaussian,
 };
 pub use smooth::{DualNumber, SmoothDynamics, SmoothPlant};
+pub use suite::{DiffDrive, MassSpringDamper, Quadrotor, TwoLinkArm};

@@ -17,6 +17,14 @@ fn every_registered_plant_has_exact_derivatives() {
         "cartpole-upright",
         "aircraft-full",
         "aircraft-partial",
+        "mass-spring-damper-full",
+        "mass-spring-damper-partial",
+        "quadrotor-full",
+        "quadrotor-partial",
+        "two-link-arm-full",
+        "two-link-arm-partial",
+        "diff-drive-full",
+        "diff-drive-partial",
     ] {
         assert!(
             checked.iter().any(|c| c == name),
