@@ -91,6 +91,9 @@ enum Command {
         /// merge` then writes the tables [default inside a Slurm array: its task's shard].
         #[arg(long, value_name = "I/N")]
         shard: Option<Shard>,
+        /// Runs the benchmark suite's cells (experiments/suite/) and writes suite.md and suite.tex.
+        #[arg(long)]
+        suite: bool,
         #[command(flatten)]
         record: RecordArgs,
     },
@@ -106,6 +109,9 @@ enum Command {
         /// Folder of the experiment files.
         #[arg(long, default_value = "harness/experiments")]
         experiments: PathBuf,
+        /// Merges the benchmark suite's shards (`reproduce --suite`).
+        #[arg(long)]
+        suite: bool,
     },
     /// Runs every point of a sweep file (a base experiment and axes over its fields), resuming
     /// from per-seed files, and writes sweep.csv, summary.md and the plots.
@@ -296,10 +302,12 @@ fn execute(command: Command, registry: &Registry) -> Result<(), CliError> {
             threads,
             experiments,
             shard,
+            suite,
             record,
         } => {
             let options = ReproduceOptions {
                 experiments,
+                cells: paper::cell_set(suite),
                 out,
                 seeds,
                 run: RunOptions {
@@ -322,9 +330,11 @@ fn execute(command: Command, registry: &Registry) -> Result<(), CliError> {
             seeds,
             out,
             experiments,
+            suite,
         } => {
             let options = ReproduceOptions {
                 experiments,
+                cells: paper::cell_set(suite),
                 out,
                 seeds,
                 run: RunOptions::default(),

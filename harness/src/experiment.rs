@@ -204,6 +204,13 @@ impl Experiment {
         plant.spec_mut().episode_length = steps;
         let cost = build_cost(file.cost, plant.as_mut())?;
         file.bilqr.validate()?;
+        let na = plant.spec().dims.na;
+        if let Some(first) = file.bilqr.first_inputs.as_ref().filter(|f| f.len() != na) {
+            return Err(invalid(
+                "bilqr.first_inputs",
+                format!("{} values given; the plant has {na} inputs", first.len()),
+            ));
+        }
         file.mpc.validate()?;
         let parameter_jumps = build_jumps(&file.plant.parameter_jumps, plant.as_ref(), steps)?;
         let streams = file.streams.unwrap_or_else(|| {

@@ -1,5 +1,5 @@
 //! Golden fixtures: the `seeds.json` of seeds `0..FIXTURE_SEEDS` of every cell of `miac
-//! reproduce` and of the cells in [`FIXTURE_ONLY`], kept in `fixtures/<experiment>.json`, each row
+//! reproduce` (the paper's and `--suite`'s) and of the cells in [`FIXTURE_ONLY`], kept in `fixtures/<experiment>.json`, each row
 //! with its rounding spread: how far its values moved when the fixtures were written and rerun
 //! with one-ulp perturbations ([`domains::perturb`]). A recomputation must agree to within what
 //! rounding can do ([`tolerance`]); a seed whose values jumped is `sensitive` and only its
@@ -16,7 +16,7 @@ use thiserror::Error;
 use crate::experiment::{Experiment, LoadError, load_experiment};
 use crate::fs::{WriteError, write_atomic};
 use crate::output::seeds_json;
-use crate::paper::load_cells;
+use crate::paper::{CellSet, load_cells};
 use crate::registry::Registry;
 use crate::run::{RunError, RunOptions, run};
 use domains::perturb::{POINTS, Point};
@@ -92,16 +92,20 @@ pub fn compute(mut experiment: Experiment, registry: &Registry) -> Result<String
     })
 }
 
-/// `(experiment name, fixture)` of every cell, in the order of `paper::CELLS`, then of
-/// [`FIXTURE_ONLY`].
+/// `(experiment name, fixture)` of every cell, in the order of `paper::CELLS`, then of the
+/// suite's cells, then of [`FIXTURE_ONLY`].
 pub fn compute_all(
     experiments: &Path,
     registry: &Registry,
 ) -> Result<Vec<(String, String)>, FixtureError> {
-    let mut cells: Vec<Experiment> = load_cells(experiments, registry, None)?
-        .into_iter()
-        .map(|(_, e)| e)
-        .collect();
+    let mut cells = Vec::new();
+    for set in [CellSet::Paper, CellSet::Suite] {
+        cells.extend(
+            load_cells(experiments, set, registry, None)?
+                .into_iter()
+                .map(|(_, e)| e),
+        );
+    }
     for file in FIXTURE_ONLY {
         cells.push(load_experiment(&experiments.join(file), registry, None)?);
     }

@@ -80,6 +80,12 @@ pub struct BilqrSettings {
     pub short_step: f64,
     /// Fraction of the predicted decrease a step must realise (Armijo). Default 1e-4.
     pub armijo: f64,
+    /// The input every step of an episode's first plan starts from, clamped into the bounds;
+    /// zero inputs by default. Where θ reaches the state only through an input (a thrust, a
+    /// wheel speed), the information is quadratic in the inputs and zero inputs are a
+    /// stationary point that no step leaves (docs/spec.md §2.5, §2.7).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub first_inputs: Option<Vec<f64>>,
 }
 
 impl Default for BilqrSettings {
@@ -99,6 +105,7 @@ impl Default for BilqrSettings {
             largest_extrapolation: 4.0,
             short_step: 1.0 / 16.0,
             armijo: 1e-4,
+            first_inputs: None,
         }
     }
 }
@@ -172,6 +179,14 @@ impl BilqrSettings {
     pub fn validate(&self) -> Result<(), SettingsError> {
         check_count("bilqr.horizon", self.horizon, 1000)?;
         check_count("bilqr.max_iterations", self.max_iterations, 1000)?;
+        for (i, a) in self.first_inputs.iter().flatten().enumerate() {
+            check_number(
+                &format!("bilqr.first_inputs[{i}]"),
+                *a,
+                a.is_finite(),
+                "a finite number",
+            )?;
+        }
         check_tolerance("bilqr.tolerance", self.tolerance)?;
         check_tolerance("bilqr.mu_min", self.mu_min)?;
         let mu_max = self.mu_max;

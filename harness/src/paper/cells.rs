@@ -1,5 +1,5 @@
 //! The cells of the paper's Tables I and II, the cart-pole upright and aircraft trim blocks and the
-//! time-varying run (docs/spec.md §5): which experiment file each is and where its numbers go, and
+//! time-varying run (docs/spec.md §5), and of the benchmark suite: which experiment file each is and where its numbers go, and
 //! one cell's results as the tables and plots read them.
 
 use std::path::Path;
@@ -8,6 +8,8 @@ use crate::experiment::{Experiment, LoadError, load_experiment};
 use crate::registry::Registry;
 use crate::run::CellResults;
 use crate::seed_files::StoreCounts;
+
+use super::suite::SUITE_CELLS;
 
 /// Where a cell's numbers go.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -35,13 +37,37 @@ pub const CELLS: [(&str, Role); 11] = [
     ("time-varying.toml", Role::TimeVarying),
 ];
 
-/// Every cell of [`CELLS`], loaded from `experiments`.
+/// Which cells a reproduction runs: the paper's ([`CELLS`]) or the benchmark suite's
+/// ([`SUITE_CELLS`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CellSet {
+    Paper,
+    Suite,
+}
+
+impl CellSet {
+    /// The experiment files and roles of this set, in the tables' order.
+    pub fn files(self) -> &'static [(&'static str, Role)] {
+        match self {
+            CellSet::Paper => &CELLS,
+            CellSet::Suite => &SUITE_CELLS,
+        }
+    }
+}
+
+/// The suite's cells if `suite` (the CLI's `--suite`), else the paper's.
+pub fn cell_set(suite: bool) -> CellSet {
+    if suite { CellSet::Suite } else { CellSet::Paper }
+}
+
+/// Every cell of `set`, loaded from `experiments`.
 pub fn load_cells(
     experiments: &Path,
+    set: CellSet,
     registry: &Registry,
     seeds: Option<u32>,
 ) -> Result<Vec<(Role, Experiment)>, LoadError> {
-    CELLS
+    set.files()
         .iter()
         .map(|(file, role)| {
             Ok((

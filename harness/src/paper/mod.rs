@@ -1,7 +1,8 @@
 //! `miac reproduce`: every cell of the paper's Tables I and II, the cart-pole upright and aircraft
 //! trim blocks and the time-varying run of docs/spec.md §5, each resumed from its per-seed files,
 //! then the two tables with the paired comparisons, the plots and the time-varying summary in one
-//! results folder.
+//! results folder; with `--suite`, the benchmark suite's cells and `suite.md`/`suite.tex`
+//! ([`suite`]).
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -16,13 +17,16 @@ use crate::run::{CellResults, ObserveRuns, RunOptions};
 use crate::seed_files::StoreCounts;
 mod cells;
 pub mod plots;
+pub mod suite;
 pub mod tables;
 
-pub use cells::{CELLS, ReproducedCell, Role, load_cells};
+pub use cells::{CELLS, CellSet, ReproducedCell, Role, cell_set, load_cells};
 
 #[derive(Debug, Clone)]
 pub struct ReproduceOptions {
     pub experiments: PathBuf,
+    /// The paper's cells or the benchmark suite's (`--suite`).
+    pub cells: CellSet,
     pub out: PathBuf,
     /// Seeds `0..N` for every cell instead of each file's count.
     pub seeds: Option<u32>,
@@ -82,14 +86,18 @@ pub fn reproduce(
 ) -> Result<Reproduction, ReproduceError> {
     let started = Instant::now();
     let (roles, experiments): (Vec<Role>, Vec<_>) =
-        load_cells(&options.experiments, registry, options.seeds)?
+        load_cells(&options.experiments, options.cells, registry, options.seeds)?
             .into_iter()
             .unzip();
     let batch = Batch {
         experiments,
         // Shards of one reproduction agree on the cells and their seeds.
         description: format!(
-            "reproduce {} seeds {:?}",
+            "reproduce{} {} seeds {:?}",
+            match options.cells {
+                CellSet::Paper => "",
+                CellSet::Suite => " --suite",
+            },
             options.experiments.display(),
             options.seeds
         ),
@@ -103,7 +111,10 @@ pub fn reproduce(
             .collect();
     let markdown = match options.part {
         Part::Shard(_) => String::new(),
-        Part::Whole | Part::Merge => write_tables(&options.out, &cells)?,
+        Part::Whole | Part::Merge => match options.cells {
+            CellSet::Paper => write_tables(&options.out, &cells)?,
+            CellSet::Suite => write_suite(&options.out, &cells)?,
+        },
     };
     Ok(Reproduction {
         cells,
@@ -112,15 +123,32 @@ pub fn reproduce(
     })
 }
 
+/// The results of the cells of `role`, in order.
+fn of_role(cells: &[ReproducedCell], role: Role) -> Vec<&CellResults> {
+    cells
+        .iter()
+        .filter(|c| c.role == role)
+        .map(|c| &c.cell)
+        .collect()
+}
+
+/// Writes `suite.md` and `suite.tex`; returns the Markdown.
+fn write_suite(out: &Path, cells: &[ReproducedCell]) -> Result<String, ReproduceError> {
+    let (sysid, miac) = (of_role(cells, Role::TableOne), of_role(cells, Role::TableTwo));
+    let markdown = suite::markdown(&sysid, &miac);
+    write_files(
+        out,
+        vec![
+            ("suite.md".to_owned(), markdown.clone()),
+            ("suite.tex".to_owned(), suite::latex(&sysid, &miac)),
+        ],
+    )?;
+    Ok(markdown)
+}
+
 /// Writes the tables, plots and `time_varying.md`; returns the Markdown files, joined.
 fn write_tables(out: &Path, cells: &[ReproducedCell]) -> Result<String, ReproduceError> {
-    let of = |role| -> Vec<&CellResults> {
-        cells
-            .iter()
-            .filter(|c| c.role == role)
-            .map(|c| &c.cell)
-            .collect()
-    };
+    let of = |role| of_role(cells, role);
     let (one, two, varying) = (
         of(Role::TableOne),
         of(Role::TableTwo),
@@ -154,6 +182,11 @@ fn write_tables(out: &Path, cells: &[ReproducedCell]) -> Result<String, Reproduc
         files.push(("time_varying.md".to_owned(), plots::tracking_markdown(cell)));
         files.push(("time_varying.svg".to_owned(), plots::time_varying(cell)?));
     }
+    write_files(out, files)
+}
+
+/// Writes each `(name, text)` into `out` atomically; returns the Markdown ones, joined.
+fn write_files(out: &Path, files: Vec<(String, String)>) -> Result<String, ReproduceError> {
     let mut markdown = String::new();
     for (name, text) in files {
         if name.ends_with(".md") {

@@ -321,7 +321,8 @@ impl Bilqr {
         switches
     }
 
-    /// Shifts the previous plan by one step (or starts from zero inputs), then rolls it out;
+    /// Shifts the previous plan by one step (or starts from `first_inputs`, by default zero),
+    /// then rolls it out;
     /// false if not even zero inputs give a finite nominal.
     fn prepare_nominal(&mut self, b0: &DVector<f64>) -> bool {
         let bounds = &self.problem.bounds;
@@ -336,7 +337,10 @@ impl Bilqr {
             }
         } else {
             for a in actions.iter_mut() {
-                a.fill(0.0);
+                match &self.settings.first_inputs {
+                    Some(first) => a.copy_from_slice(first),
+                    None => a.fill(0.0),
+                }
                 bounds.clamp(a);
             }
         }
