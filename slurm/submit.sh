@@ -8,6 +8,7 @@
 #   slurm/submit.sh [--wait] [SBATCH_OPTION=VALUE...] sweep SWEEP.toml [miac sweep ARGS...]
 #
 # e.g. slurm/submit.sh --array=1-32 --partition=cpu reproduce --seeds 150 --out results
+# (reproduce --suite shards the benchmark suite, and its merge gets --suite too)
 #
 # Options before the command are sbatch's, in their --name=value form, and override the #SBATCH
 # defaults of the array's script (--array, --cpus-per-task, --time, ...). Those that say where a
@@ -80,6 +81,7 @@ for ((i = 0; i < ${#args[@]}; i++)); do
     --merge) die "--merge: the merge is submitted as its own job after the array" ;;
     --seeds | --out | --experiments) merge_command+=("$arg" "${args[i + 1]:-}") ;;
     --seeds=* | --out=* | --experiments=*) merge_command+=("$arg") ;;
+    --suite) merge_command+=("$arg") ;;
     esac
 done
 
