@@ -9,7 +9,7 @@
 //!   BiLQR inputs at the true θ, within the seeds' sampling error;
 //! - BiLQR's inputs carry more information (`log det I`) than white Gaussian inputs of the same
 //!   energy on every seed, and do not once its information term is switched off (`λθ = 0`),
-//!   which is how we know the first check can fail.
+//!   which is how we know the second check can fail.
 
 use std::path::Path;
 
@@ -185,9 +185,10 @@ fn the_ekf_reaches_the_cramer_rao_bound_of_bilqrs_inputs() {
     );
     // The inputs inform: the bound is far below the prior.
     assert!(gain > 3.0, "{gain}");
-    // The EKF's Σθθ is the bound's, within 3 standard errors of the seeds' mean and within 10%
-    // of the information gained.
-    assert!(gap.abs() <= 3.0 * gap_se + 0.1 * gain, "{gap} ± {gap_se}");
+    // The EKF's Σθθ is the bound's: its log det within 3 standard errors of the seeds' mean, and
+    // 0.005 (0.5% in determinant) for what the EKF's linearisation at its own estimate may cost.
+    // Measured: −0.0004 ± 0.0004 over 40 seeds, the bound 26.3 below the prior.
+    assert!(gap.abs() <= 3.0 * gap_se + 0.005, "{gap} ± {gap_se}");
 }
 
 /// Per seed, `log det I` of BiLQR's realised inputs minus that of white Gaussian inputs scaled
@@ -222,6 +223,7 @@ fn bilqrs_inputs_carry_more_information_than_random_ones_of_equal_energy() {
     let (mean, se) = mean_se(&advantage);
     let wins = advantage.iter().filter(|d| **d > 0.0).count();
     println!("log det I, BiLQR − random of equal energy: {mean:.3} ± {se:.3}; more on {wins} of {SEEDS}");
+    // Measured: 4.12 ± 0.11, more on 40 of 40.
     assert!(wins == SEEDS as usize, "{wins} of {SEEDS}: {advantage:?}");
     assert!(mean > 1.0, "{mean}");
 }
@@ -232,5 +234,6 @@ fn without_its_information_term_bilqr_loses_that_advantage() {
     let (mean, se) = mean_se(&advantage);
     let wins = advantage.iter().filter(|d| **d > 0.0).count();
     println!("λθ = 0: log det I, BiLQR − random of equal energy: {mean:.3} ± {se:.3}; more on {wins} of {SEEDS}");
+    // Measured: 0.000 ± 0.000, more on 0 of 40 (BiLQR's inputs are then zero).
     assert!(wins < SEEDS as usize || mean <= 1.0, "{wins} of {SEEDS}, mean {mean}");
 }
