@@ -1,5 +1,6 @@
 //! One BiLQR plan, three ways. `bilqr_plan_closed_loop`: the warm-started plans of the rollouts
-//! of every cell of Tables I and II on seeds `CLOSED_LOOP_SEEDS`, each warm-started from its own
+//! of every cell of Tables I and II and of the suite's full quadrotor (SysID, MIAC) on seeds
+//! `CLOSED_LOOP_SEEDS`, each warm-started from its own
 //! previous plan as in a rollout. `bilqr_plan_warm{,_miac}` (quadratic measure): plans from the
 //! beliefs of an EKF episode under random inputs, each warm-started from the previous belief's
 //! plan, whose first input was not the one applied, so the warm start is off the belief's path
@@ -11,6 +12,7 @@ use std::hint::black_box;
 use criterion::{Criterion, criterion_group, criterion_main};
 use domains::{Domain, Observability};
 use harness::Registry;
+use harness::paper::suite::SUITE_CELLS;
 use harness::paper::{CELLS, Role};
 use miac_benches::{
     CLOSED_LOOP_SEEDS, ClosedLoopEpisode, WarmPlanReplay, belief_sequence, load_cell, miac_cost,
@@ -113,9 +115,14 @@ fn closed_loop_plans(c: &mut Criterion) {
     let mut group = c.benchmark_group("bilqr_plan_closed_loop");
     // 5 s hold 100 samples of the cart-pole's plans but not of the aircraft's.
     group.sample_size(30);
+    // The suite's quadrotor (joint 8, belief 44) is the largest belief after the aircraft's.
+    let quadrotor = SUITE_CELLS
+        .iter()
+        .filter(|(file, _)| file.contains("quadrotor-full"));
     let tables = CELLS
         .iter()
-        .filter(|(_, role)| matches!(role, Role::TableOne | Role::TableTwo));
+        .filter(|(_, role)| matches!(role, Role::TableOne | Role::TableTwo))
+        .chain(quadrotor);
     for (file, _) in tables {
         let experiment = load_cell(file, &registry);
         let cell = &experiment.cell;

@@ -250,7 +250,8 @@ mod tests {
             assert_eq!(labels.states.len(), dims.nx, "{domain}");
             assert_eq!(labels.thetas.len(), dims.ntheta, "{domain}");
             assert_eq!(labels.inputs.len(), dims.na, "{domain}");
-            assert_eq!(labels.drawn, domain.starts_with("cartpole"), "{domain}");
+            // Every plant draws itself but the aircraft.
+            assert_eq!(labels.drawn, !domain.starts_with("aircraft"), "{domain}");
         }
     }
 }
