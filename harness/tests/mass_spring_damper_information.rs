@@ -72,7 +72,11 @@ fn realise(e: &Experiment, registry: &Registry, seed: u32) -> Realised {
 
 /// The observations' mean (stacked `y₁..y_T`) and covariance under `θ` and `inputs`, from the
 /// plant's own `A = ∂f/∂x`, `B = ∂f/∂a` and `C = ∂g/∂x` (exact: `f` is linear in `x` and `a`).
-fn observation_moments(e: &Experiment, theta: &[f64], inputs: &[f64]) -> (DVector<f64>, DMatrix<f64>) {
+fn observation_moments(
+    e: &Experiment,
+    theta: &[f64],
+    inputs: &[f64],
+) -> (DVector<f64>, DMatrix<f64>) {
     let plant = e.cell.plant.as_ref();
     let spec = plant.spec();
     let (nx, ny, na) = (spec.dims.nx, spec.dims.ny, spec.dims.na);
@@ -81,7 +85,14 @@ fn observation_moments(e: &Experiment, theta: &[f64], inputs: &[f64]) -> (DVecto
         DMatrix::zeros(nx, theta.len()),
         DMatrix::zeros(nx, na),
     );
-    plant.dynamics_jacobians(&vec![0.0; nx], theta, &vec![0.0; na], &mut a, &mut ftheta, &mut b);
+    plant.dynamics_jacobians(
+        &vec![0.0; nx],
+        theta,
+        &vec![0.0; na],
+        &mut a,
+        &mut ftheta,
+        &mut b,
+    );
     let mut c = DMatrix::zeros(ny, nx);
     plant.observation_jacobian(&vec![0.0; nx], &mut c);
     let t_max = inputs.len();
@@ -135,8 +146,7 @@ fn fisher_information(e: &Experiment, theta: &DVector<f64>, inputs: &[f64]) -> D
     DMatrix::from_fn(p, p, |i, j| {
         let (dm_i, ds_i) = &derivatives[i];
         let (dm_j, ds_j) = &derivatives[j];
-        (dm_i.transpose() * &s_inv * dm_j)[0]
-            + 0.5 * (&s_inv * ds_i * &s_inv * ds_j).trace()
+        (dm_i.transpose() * &s_inv * dm_j)[0] + 0.5 * (&s_inv * ds_i * &s_inv * ds_j).trace()
     })
 }
 
@@ -152,7 +162,14 @@ fn cramer_rao_bound(e: &Experiment, information: &DMatrix<f64>) -> DMatrix<f64> 
 }
 
 fn log_det(m: &DMatrix<f64>) -> f64 {
-    m.clone().cholesky().unwrap().l().diagonal().map(|d| d.ln()).sum() * 2.0
+    m.clone()
+        .cholesky()
+        .unwrap()
+        .l()
+        .diagonal()
+        .map(|d| d.ln())
+        .sum()
+        * 2.0
 }
 
 fn mean_se(values: &[f64]) -> (f64, f64) {
@@ -174,7 +191,14 @@ fn the_ekf_reaches_the_cramer_rao_bound_of_bilqrs_inputs() {
         let bound = cramer_rao_bound(&e, &fisher_information(&e, &r.theta, &r.inputs));
         gaps.push(log_det(&r.theta_cov) - log_det(&bound));
         let nx = e.cell.plant.spec().dims.nx;
-        let prior = e.cell.plant.spec().prior.cov.view((nx, nx), (2, 2)).into_owned();
+        let prior = e
+            .cell
+            .plant
+            .spec()
+            .prior
+            .cov
+            .view((nx, nx), (2, 2))
+            .into_owned();
         gains.push(log_det(&prior) - log_det(&bound));
     }
     let (gap, gap_se) = mean_se(&gaps);
@@ -222,7 +246,9 @@ fn bilqrs_inputs_carry_more_information_than_random_ones_of_equal_energy() {
     let advantage = information_advantage(1.0);
     let (mean, se) = mean_se(&advantage);
     let wins = advantage.iter().filter(|d| **d > 0.0).count();
-    println!("log det I, BiLQR − random of equal energy: {mean:.3} ± {se:.3}; more on {wins} of {SEEDS}");
+    println!(
+        "log det I, BiLQR − random of equal energy: {mean:.3} ± {se:.3}; more on {wins} of {SEEDS}"
+    );
     // Measured: 4.12 ± 0.11, more on 40 of 40.
     assert!(wins == SEEDS as usize, "{wins} of {SEEDS}: {advantage:?}");
     assert!(mean > 1.0, "{mean}");
@@ -233,7 +259,12 @@ fn without_its_information_term_bilqr_loses_that_advantage() {
     let advantage = information_advantage(0.0);
     let (mean, se) = mean_se(&advantage);
     let wins = advantage.iter().filter(|d| **d > 0.0).count();
-    println!("λθ = 0: log det I, BiLQR − random of equal energy: {mean:.3} ± {se:.3}; more on {wins} of {SEEDS}");
+    println!(
+        "λθ = 0: log det I, BiLQR − random of equal energy: {mean:.3} ± {se:.3}; more on {wins} of {SEEDS}"
+    );
     // Measured: 0.000 ± 0.000, more on 0 of 40 (BiLQR's inputs are then zero).
-    assert!(wins < SEEDS as usize || mean <= 1.0, "{wins} of {SEEDS}, mean {mean}");
+    assert!(
+        wins < SEEDS as usize || mean <= 1.0,
+        "{wins} of {SEEDS}, mean {mean}"
+    );
 }

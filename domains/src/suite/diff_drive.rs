@@ -90,10 +90,7 @@ impl SmoothDynamics<3, 2, 2, 7> for DiffDrive {
                 Quantity::new("p_y", "p_y", "m"),
                 Quantity::new("psi", "ψ", "rad"),
             ],
-            parameters: vec![
-                Quantity::new("r", "r", "m"),
-                Quantity::new("L", "L", "m"),
-            ],
+            parameters: vec![Quantity::new("r", "r", "m"), Quantity::new("L", "L", "m")],
             inputs: vec![
                 Quantity::new("omega_r", "ω_R", "rad/s"),
                 Quantity::new("omega_l", "ω_L", "rad/s"),
@@ -113,10 +110,7 @@ impl SmoothDynamics<3, 2, 2, 7> for DiffDrive {
         let (cx, cy) = (0.5 * (px + GOAL[0]), 0.5 * (py + GOAL[1]));
         let reach = 0.5_f64.max(0.5 * (px - GOAL[0]).abs().max((py - GOAL[1]).abs()) + 0.3);
         Some(Sketch {
-            boxes: vec![
-                (wheel(1.0), [radius, 0.01]),
-                (wheel(-1.0), [radius, 0.01]),
-            ],
+            boxes: vec![(wheel(1.0), [radius, 0.01]), (wheel(-1.0), [radius, 0.01])],
             lines: vec![
                 vec![wheel(1.0), wheel(-1.0)],
                 vec![[px, py], nose],

@@ -85,10 +85,7 @@ impl SmoothDynamics<2, 2, 1, 5> for MassSpringDamper {
 
     fn describe(&self) -> Description {
         Description {
-            states: vec![
-                Quantity::new("p", "p", "m"),
-                Quantity::new("v", "v", "m/s"),
-            ],
+            states: vec![Quantity::new("p", "p", "m"), Quantity::new("v", "v", "m/s")],
             parameters: vec![
                 Quantity::new("k", "k", "N/m"),
                 Quantity::new("c", "c", "N·s/m"),
@@ -123,7 +120,10 @@ impl SmoothDynamics<2, 2, 1, 5> for MassSpringDamper {
             boxes: vec![([centre, HALF[1]], HALF)],
             lines: vec![
                 vec![[WALL, 0.25], [WALL, 0.0], [0.9, 0.0]],
-                vec![[GOAL_DISPLACEMENT * SCALE, 0.0], [GOAL_DISPLACEMENT * SCALE, -0.05]],
+                vec![
+                    [GOAL_DISPLACEMENT * SCALE, 0.0],
+                    [GOAL_DISPLACEMENT * SCALE, -0.05],
+                ],
                 spring,
             ],
             window: [[-0.4, -0.3], [0.9, 0.5]],

@@ -57,7 +57,11 @@ impl CellSet {
 
 /// The suite's cells if `suite` (the CLI's `--suite`), else the paper's.
 pub fn cell_set(suite: bool) -> CellSet {
-    if suite { CellSet::Suite } else { CellSet::Paper }
+    if suite {
+        CellSet::Suite
+    } else {
+        CellSet::Paper
+    }
 }
 
 /// Every cell of `set`, loaded from `experiments`.

@@ -134,7 +134,10 @@ fn of_role(cells: &[ReproducedCell], role: Role) -> Vec<&CellResults> {
 
 /// Writes `suite.md` and `suite.tex`; returns the Markdown.
 fn write_suite(out: &Path, cells: &[ReproducedCell]) -> Result<String, ReproduceError> {
-    let (sysid, miac) = (of_role(cells, Role::TableOne), of_role(cells, Role::TableTwo));
+    let (sysid, miac) = (
+        of_role(cells, Role::TableOne),
+        of_role(cells, Role::TableTwo),
+    );
     let markdown = suite::markdown(&sysid, &miac);
     write_files(
         out,

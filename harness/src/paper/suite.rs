@@ -19,7 +19,10 @@ use super::tables::{self, TableSpec, plant_label};
 /// full then partial.
 pub const SUITE_CELLS: [(&str, Role); 16] = [
     ("suite/sysid-mass-spring-damper-full.toml", Role::TableOne),
-    ("suite/sysid-mass-spring-damper-partial.toml", Role::TableOne),
+    (
+        "suite/sysid-mass-spring-damper-partial.toml",
+        Role::TableOne,
+    ),
     ("suite/sysid-quadrotor-full.toml", Role::TableOne),
     ("suite/sysid-quadrotor-partial.toml", Role::TableOne),
     ("suite/sysid-two-link-arm-full.toml", Role::TableOne),
@@ -107,7 +110,10 @@ pub fn markdown(sysid: &[&CellResults], miac: &[&CellResults]) -> String {
         tables::markdown(SUITE_MIAC, miac),
         rule_text()
     );
-    table_header(&mut out, &["plant", "oracle success", "random+ekf success", "rule"]);
+    table_header(
+        &mut out,
+        &["plant", "oracle success", "random+ekf success", "rule"],
+    );
     for cell in miac {
         let (oracle, random) = rule_successes(cell);
         table_row(
