@@ -124,6 +124,9 @@ struct ReproduceCommand {
     /// merge` then writes the tables [default inside a Slurm array: its task's shard].
     #[arg(long, value_name = "I/N")]
     shard: Option<Shard>,
+    /// Runs the benchmark suite's cells (experiments/suite/) and writes suite.md and suite.tex.
+    #[arg(long)]
+    suite: bool,
     #[command(flatten)]
     watch: WatchArgs,
 }
@@ -139,6 +142,9 @@ struct MergeCommand {
     /// Folder of the experiment files.
     #[arg(long, default_value = "harness/experiments")]
     experiments: PathBuf,
+    /// Merges the benchmark suite's shards (`reproduce --suite`).
+    #[arg(long)]
+    suite: bool,
 }
 
 #[derive(Args)]
@@ -418,6 +424,7 @@ fn run(command: RunCommand, registry: &Registry) -> Result<(), CliError> {
 fn reproduce(command: ReproduceCommand, registry: &Registry) -> Result<(), CliError> {
     let options = ReproduceOptions {
         experiments: command.experiments,
+        cells: paper::cell_set(command.suite),
         out: command.out,
         seeds: command.seeds,
         run: command.threads.run_options(),
@@ -433,6 +440,7 @@ fn reproduce(command: ReproduceCommand, registry: &Registry) -> Result<(), CliEr
 fn merge(command: MergeCommand, registry: &Registry) -> Result<(), CliError> {
     let options = ReproduceOptions {
         experiments: command.experiments,
+        cells: paper::cell_set(command.suite),
         out: command.out,
         seeds: command.seeds,
         run: RunOptions::default(),
