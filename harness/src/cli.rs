@@ -570,7 +570,7 @@ fn costs(command: CostsCommand, registry: &Registry) -> Result<(), CliError> {
         write,
         balance,
     } = command;
-    let cells: Vec<_> = paper::load_cells(&experiments, registry, seeds)?
+    let cells: Vec<_> = paper::load_cells(&experiments, paper::CellSet::Paper, registry, seeds)?
         .into_iter()
         .map(|(_, e)| e)
         .collect();

@@ -246,7 +246,13 @@ mod tests {
         let table: CostTable = toml::from_str(text).unwrap();
         assert_eq!(&table, CostTable::shipped());
         let registry = Registry::builtin();
-        let cells = crate::paper::load_cells(Path::new("experiments"), &registry, None).unwrap();
+        let cells = crate::paper::load_cells(
+            Path::new("experiments"),
+            crate::paper::CellSet::Paper,
+            &registry,
+            None,
+        )
+        .unwrap();
         for (_, experiment) in cells {
             let cost = table.cell_cost(&experiment);
             assert!(cost.seconds > 0.0, "{}", experiment.name);

@@ -7,7 +7,7 @@
 use std::f64::consts::PI;
 
 use harness::domains::Domain;
-use harness::paper::load_cells;
+use harness::paper::{CellSet, load_cells};
 use harness::score::score_rollout;
 use harness::solvers::Cost;
 use harness::{Experiment, NoObserver, Registry, Rollout, Seed, SeedOutcome, Task, rollout};
@@ -180,13 +180,16 @@ fn aircraft_scores_match_an_independent_recomputation() {
     check(&AIRCRAFT);
 }
 
-/// The shipped files of the paper's cells write out docs/spec.md §3's table, which the tests and
-/// benchmarks take from `Cost::sysid` and `Cost::miac`: the two must agree.
+/// The shipped files of the paper's cells and the suite's write out docs/spec.md §3's table, which
+/// the tests and benchmarks take from `Cost::sysid` and `Cost::miac`: the two must agree.
 #[test]
 fn shipped_cells_write_the_costs_of_the_spec_table() {
     let registry = Registry::builtin();
     let experiments = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments");
-    for (_, experiment) in load_cells(&experiments, &registry, None).unwrap() {
+    let cells = [CellSet::Paper, CellSet::Suite]
+        .into_iter()
+        .flat_map(|set| load_cells(&experiments, set, &registry, None).unwrap());
+    for (_, experiment) in cells {
         let domain = Domain::all()
             .find(|d| d.name() == experiment.domain)
             .unwrap();

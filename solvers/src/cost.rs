@@ -147,21 +147,27 @@ fn weighted_norm(weight: &DVector<f64>, a: &[f64]) -> f64 {
 
 /// The costs of docs/spec.md §3's table, the numbers the shipped experiment files write out (a
 /// harness test holds them to it): the cart-pole rows also serve `cartpole-upright`, the aircraft
-/// rows `aircraft-trim`. The quadratic measure, towards `goal`.
+/// rows `aircraft-trim`; the suite's plants (docs/spec.md §2.4–2.7) measure SysID by logdet, since
+/// their two parameters have different units. Towards `goal`.
 impl Cost {
     /// SysID on `domain`: no state cost, a small input cost and the terminal covariance term.
     pub fn sysid(domain: Domain, goal: DVector<f64>) -> Cost {
-        let (nx, na, weight) = match domain {
-            Domain::Cartpole | Domain::CartpoleUpright => (4, 1, 1e-4),
-            Domain::Aircraft | Domain::AircraftTrim => (4, 2, 1e-5),
+        use UncertaintyMeasure::{Logdet, Quadratic};
+        let (nx, input, lambda_rest, measure) = match domain {
+            Domain::Cartpole | Domain::CartpoleUpright => (4, vec![1e-4], 1e-4, Quadratic),
+            Domain::Aircraft | Domain::AircraftTrim => (4, vec![1e-5; 2], 1e-5, Quadratic),
+            Domain::MassSpringDamper => (2, vec![1e-6], 0.0, Logdet),
+            Domain::Quadrotor => (6, vec![1e-4; 2], 0.0, Logdet),
+            Domain::TwoLinkArm => (4, vec![1e-2; 2], 0.0, Logdet),
+            Domain::DiffDrive => (3, vec![1e-6; 2], 0.0, Logdet),
         };
         Cost {
             state_weight: DVector::zeros(nx),
-            input_weight: DVector::from_element(na, weight),
+            input_weight: DVector::from_vec(input),
             terminal_weight: DVector::zeros(nx),
-            measure: UncertaintyMeasure::Quadratic,
+            measure,
             lambda_theta: 1.0,
-            lambda_rest: weight,
+            lambda_rest,
             goal,
         }
     }
@@ -183,6 +189,34 @@ impl Cost {
                 diagonal(&[10.0, 50.0, 100.0, 10.0]),
                 10.0,
                 0.1,
+            ),
+            Domain::MassSpringDamper => (
+                diagonal(&[1e4, 1.0]),
+                diagonal(&[1e-4]),
+                diagonal(&[1e4, 1.0]),
+                1e-6,
+                0.0,
+            ),
+            Domain::Quadrotor => (
+                diagonal(&[100.0, 100.0, 1.0, 1.0, 1.0, 0.1]),
+                diagonal(&[0.01, 0.01]),
+                diagonal(&[100.0, 100.0, 1.0, 1.0, 1.0, 0.1]),
+                1e-3,
+                0.0,
+            ),
+            Domain::TwoLinkArm => (
+                diagonal(&[100.0, 100.0, 0.1, 0.1]),
+                diagonal(&[1e-3, 1e-3]),
+                diagonal(&[100.0, 100.0, 0.1, 0.1]),
+                1e-3,
+                0.0,
+            ),
+            Domain::DiffDrive => (
+                diagonal(&[100.0, 100.0, 0.1]),
+                diagonal(&[1e-4, 1e-4]),
+                diagonal(&[100.0, 100.0, 0.1]),
+                1e-3,
+                0.0,
             ),
         };
         Cost {
