@@ -12,7 +12,7 @@ use std::hint::black_box;
 use criterion::{Criterion, criterion_group, criterion_main};
 use domains::{Domain, Observability};
 use harness::Registry;
-use harness::paper::suite::SUITE_CELLS;
+use harness::paper::SUITE_CELLS;
 use harness::paper::{CELLS, Role};
 use miac_benches::{
     CLOSED_LOOP_SEEDS, ClosedLoopEpisode, WarmPlanReplay, belief_sequence, load_cell, miac_cost,

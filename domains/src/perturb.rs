@@ -79,7 +79,7 @@ pub fn ulp_all(point: Point, xs: &mut [f64]) {
 /// [`ulp`] on the value of a dual number, its derivatives kept; `d + (ulp(re) − re)` is exactly
 /// `ulp(re)` in its value part.
 #[inline(always)]
-pub fn ulp_value<D: crate::smooth::DualNumber>(point: Point, d: D) -> D {
+pub fn ulp_value<D: num_dual::DualNum<Primitive = f64> + Copy>(point: Point, d: D) -> D {
     if cfg!(feature = "perturb") {
         let re = d.re();
         d + (ulp(point, re) - re)

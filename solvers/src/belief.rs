@@ -51,7 +51,7 @@ impl Belief {
     }
 
     /// Whether `Σ` is positive definite on the components it is uncertain about (docs/spec.md
-    /// §1's failure test; see [`crate::is_positive_definite`]). With a factor `L`, whether `L` is
+    /// §1's failure test; see [`is_positive_definite`]). With a factor `L`, whether `L` is
     /// finite with a non-zero diagonal on those components: then `L Lᵀ` is, whatever rounding
     /// did to the product.
     pub fn is_positive_definite(&self) -> bool {
@@ -63,7 +63,7 @@ impl Belief {
                 l.iter().all(|v| v.is_finite())
                     && (0..n).all(|i| known(i) || (l[(i, i)] != 0.0 && triangular_row(i)))
             }
-            None => crate::ekf::is_positive_definite(&self.cov),
+            None => is_positive_definite(&self.cov),
         }
     }
 
@@ -163,5 +163,28 @@ impl Belief {
             .iter()
             .chain(self.cov.iter())
             .all(|v| v.is_finite())
+    }
+}
+
+/// The components a covariance is uncertain about: those whose row is not exactly zero. A zero
+/// row and column is a component the belief knows exactly, as the oracle knows θ (docs/spec.md
+/// §4 "Oracle"); the EKF keeps it exact, since every product with it is zero.
+pub(crate) fn uncertain_components(cov: &DMatrix<f64>) -> Vec<usize> {
+    (0..cov.nrows())
+        .filter(|&i| cov.row(i).iter().any(|v| *v != 0.0))
+        .collect()
+}
+
+/// Whether `cov` is positive definite on the components it is uncertain about (all of them,
+/// unless some are known exactly); the EKF's and the harness's test of a belief (docs/spec.md §1).
+pub fn is_positive_definite(cov: &DMatrix<f64>) -> bool {
+    let uncertain = uncertain_components(cov);
+    if uncertain.len() == cov.nrows() {
+        cov.clone().cholesky().is_some()
+    } else {
+        cov.select_rows(&uncertain)
+            .select_columns(&uncertain)
+            .cholesky()
+            .is_some()
     }
 }

@@ -10,7 +10,7 @@ use domains::Plant;
 use nalgebra::{Cholesky, DMatrix, DVector, Dyn};
 use thiserror::Error;
 
-use crate::belief::Belief;
+use crate::belief::{Belief, is_positive_definite, uncertain_components};
 use crate::dense::{add_product, copy_block, set_identity, set_product, transpose_into, view};
 
 /// What can go wrong in one filter step; the harness records it as the seed's typed failure.
@@ -297,29 +297,6 @@ impl Estimator for Ekf {
 
 /// Smallest eigenvalue a repaired correlation matrix keeps, relative to its unit diagonal.
 const REPAIR_FLOOR: f64 = 1e-10;
-
-/// The components a covariance is uncertain about: those whose row is not exactly zero. A zero
-/// row and column is a component the belief knows exactly, as the oracle knows θ (docs/spec.md
-/// §4 "Oracle"); the EKF keeps it exact, since every product with it is zero.
-fn uncertain_components(cov: &DMatrix<f64>) -> Vec<usize> {
-    (0..cov.nrows())
-        .filter(|&i| cov.row(i).iter().any(|v| *v != 0.0))
-        .collect()
-}
-
-/// Whether `cov` is positive definite on the components it is uncertain about (all of them,
-/// unless some are known exactly); the EKF's and the harness's test of a belief (docs/spec.md §1).
-pub fn is_positive_definite(cov: &DMatrix<f64>) -> bool {
-    let uncertain = uncertain_components(cov);
-    if uncertain.len() == cov.nrows() {
-        cov.clone().cholesky().is_some()
-    } else {
-        cov.select_rows(&uncertain)
-            .select_columns(&uncertain)
-            .cholesky()
-            .is_some()
-    }
-}
 
 /// Makes a symmetric matrix positive definite again on the components it is uncertain about
 /// (see [`is_positive_definite`]) by raising the eigenvalues of their correlation matrix

@@ -18,13 +18,11 @@ mod regression;
 mod settings;
 mod square_root_ekf;
 
-pub use belief::{Belief, BeliefError};
+pub use belief::{Belief, BeliefError, is_positive_definite};
 pub use bilqr::{BeliefDynamics, BeliefStep, Bilqr, VechLayout};
 pub use box_qp::{BoxQp, NotPositiveDefinite};
 pub use cost::{Cost, CostError, UncertaintyMeasure};
-pub use ekf::{
-    CovarianceStep, Ekf, Estimator, EstimatorError, is_positive_definite, repair_positive_definite,
-};
+pub use ekf::{CovarianceStep, Ekf, Estimator, EstimatorError, repair_positive_definite};
 pub use mpc::{Mpc, MpcError};
 pub use perturbation::perturbation_name;
 pub use planner::{Plan, PlanError, PlanReport, Planner, PredictedHorizon, Termination};

@@ -9,8 +9,6 @@ use crate::registry::Registry;
 use crate::run::CellResults;
 use crate::seed_files::StoreCounts;
 
-use super::suite::SUITE_CELLS;
-
 /// Where a cell's numbers go.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Role {
@@ -21,6 +19,30 @@ pub enum Role {
     /// The time-varying run of docs/spec.md §5.
     TimeVarying,
 }
+
+/// The suite's experiment files, relative to the experiments folder: per plant SysID then MIAC,
+/// full then partial.
+pub const SUITE_CELLS: [(&str, Role); 16] = [
+    ("suite/sysid-mass-spring-damper-full.toml", Role::TableOne),
+    (
+        "suite/sysid-mass-spring-damper-partial.toml",
+        Role::TableOne,
+    ),
+    ("suite/sysid-quadrotor-full.toml", Role::TableOne),
+    ("suite/sysid-quadrotor-partial.toml", Role::TableOne),
+    ("suite/sysid-two-link-arm-full.toml", Role::TableOne),
+    ("suite/sysid-two-link-arm-partial.toml", Role::TableOne),
+    ("suite/sysid-diff-drive-full.toml", Role::TableOne),
+    ("suite/sysid-diff-drive-partial.toml", Role::TableOne),
+    ("suite/miac-mass-spring-damper-full.toml", Role::TableTwo),
+    ("suite/miac-mass-spring-damper-partial.toml", Role::TableTwo),
+    ("suite/miac-quadrotor-full.toml", Role::TableTwo),
+    ("suite/miac-quadrotor-partial.toml", Role::TableTwo),
+    ("suite/miac-two-link-arm-full.toml", Role::TableTwo),
+    ("suite/miac-two-link-arm-partial.toml", Role::TableTwo),
+    ("suite/miac-diff-drive-full.toml", Role::TableTwo),
+    ("suite/miac-diff-drive-partial.toml", Role::TableTwo),
+];
 
 /// The experiment files, relative to the experiments folder, in the tables' order.
 pub const CELLS: [(&str, Role); 11] = [

@@ -12,32 +12,7 @@ use crate::registry::ORACLE;
 use crate::run::CellResults;
 use crate::score::Metric;
 
-use super::cells::Role;
 use super::tables::{self, TableSpec, plant_label};
-
-/// The suite's experiment files, relative to the experiments folder: per plant SysID then MIAC,
-/// full then partial.
-pub const SUITE_CELLS: [(&str, Role); 16] = [
-    ("suite/sysid-mass-spring-damper-full.toml", Role::TableOne),
-    (
-        "suite/sysid-mass-spring-damper-partial.toml",
-        Role::TableOne,
-    ),
-    ("suite/sysid-quadrotor-full.toml", Role::TableOne),
-    ("suite/sysid-quadrotor-partial.toml", Role::TableOne),
-    ("suite/sysid-two-link-arm-full.toml", Role::TableOne),
-    ("suite/sysid-two-link-arm-partial.toml", Role::TableOne),
-    ("suite/sysid-diff-drive-full.toml", Role::TableOne),
-    ("suite/sysid-diff-drive-partial.toml", Role::TableOne),
-    ("suite/miac-mass-spring-damper-full.toml", Role::TableTwo),
-    ("suite/miac-mass-spring-damper-partial.toml", Role::TableTwo),
-    ("suite/miac-quadrotor-full.toml", Role::TableTwo),
-    ("suite/miac-quadrotor-partial.toml", Role::TableTwo),
-    ("suite/miac-two-link-arm-full.toml", Role::TableTwo),
-    ("suite/miac-two-link-arm-partial.toml", Role::TableTwo),
-    ("suite/miac-diff-drive-full.toml", Role::TableTwo),
-    ("suite/miac-diff-drive-partial.toml", Role::TableTwo),
-];
 
 pub const SUITE_SYSID: TableSpec = TableSpec {
     title: "Suite, SysID: informative input design",
