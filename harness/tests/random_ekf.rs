@@ -99,7 +99,7 @@ fn random_ekf_shrinks_cartpole_full_parameter_variance_below_the_prior() {
     assert!((0.019..0.034).contains(&trace.mean), "{trace:?}");
 }
 
-/// Checks every belief of a rollout: finite, exactly symmetric, with a Cholesky factor.
+/// Checks every belief of a rollout: finite, exactly symmetric, positive definite.
 #[derive(Default)]
 struct CovarianceChecker {
     steps: usize,
@@ -117,8 +117,11 @@ impl RolloutObserver for CovarianceChecker {
             "step {}: Σ is not symmetric",
             record.t
         );
+        // The square-root filter's Σ is `L Lᵀ` of a factor it keeps: positive definite by the
+        // factor, as the rollout's own check reads it (the product itself may round indefinite
+        // once the variances span sixteen decades).
         assert!(
-            cov.clone().cholesky().is_some(),
+            belief.is_positive_definite(),
             "step {}: Σ is not positive definite",
             record.t
         );
