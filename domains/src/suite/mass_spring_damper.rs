@@ -14,7 +14,7 @@ use nalgebra::DVector;
 use crate::plant::{Bounds, Description, Dims, Gaussian, PlantSpec, Quantity, Sketch};
 use crate::smooth::{DualNumber, SmoothDynamics, SmoothPlant};
 
-use super::{diagonal, leading_diagonal, sample_truth_above};
+use super::{diagonal, leading_diagonal, leading_states_within, sample_truth_above};
 
 /// `δt`, seconds per step: `ω δt ≈ 1` at the prior's `ω = 20` rad/s, 6.3 steps a period.
 const DT: f64 = 0.05;
@@ -72,7 +72,7 @@ impl SmoothDynamics<2, 2, 1, 5> for MassSpringDamper {
     }
 
     fn success(&self, x: &[f64; 2], spec: &PlantSpec) -> bool {
-        (x[0] - spec.goal[0]).abs() <= SUCCESS_BAND
+        leading_states_within(x, spec, 1, SUCCESS_BAND)
     }
 
     fn sample_truth(

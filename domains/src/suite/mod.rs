@@ -27,6 +27,15 @@ fn leading_diagonal(values: &[f64], ny: usize) -> DMatrix<f64> {
     diagonal(&values[..ny])
 }
 
+/// Whether each of the first `k` states lies within `band` of the goal's: the success test of the
+/// plants that succeed by position (the mass's, the quadrotor's, the arm's joints).
+fn leading_states_within(x: &[f64], spec: &PlantSpec, k: usize, band: f64) -> bool {
+    x[..k]
+        .iter()
+        .zip(spec.goal.iter())
+        .all(|(xi, gi)| (xi - gi).abs() <= band)
+}
+
 /// A draw of `spec.prior` whose parameters each lie at or above `floor` (drawn again until they
 /// do), split into `(x, θ)`: a negative mass, radius or stiffness is no plant.
 fn sample_truth_above(

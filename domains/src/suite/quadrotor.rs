@@ -16,7 +16,7 @@ use nalgebra::DVector;
 use crate::plant::{Bounds, Description, Dims, Gaussian, PlantSpec, Quantity, Sketch};
 use crate::smooth::{DualNumber, SmoothDynamics, SmoothPlant};
 
-use super::{diagonal, leading_diagonal, sample_truth_above};
+use super::{diagonal, leading_diagonal, leading_states_within, sample_truth_above};
 
 const DT: f64 = 0.05;
 const GRAVITY: f64 = 9.81;
@@ -88,7 +88,7 @@ impl SmoothDynamics<6, 2, 2, 10> for Quadrotor {
     }
 
     fn success(&self, x: &[f64; 6], spec: &PlantSpec) -> bool {
-        (x[0] - spec.goal[0]).abs() <= SUCCESS_BAND && (x[1] - spec.goal[1]).abs() <= SUCCESS_BAND
+        leading_states_within(x, spec, 2, SUCCESS_BAND)
     }
 
     fn sample_truth(
