@@ -30,7 +30,7 @@ pub const FIXTURE_SEEDS: u32 = 8;
 pub const FIXTURE_ONLY: [&str; 3] = [
     "fixtures/cartpole-full-trace.toml",
     "fixtures/cartpole-full-logdet.toml",
-    "fixtures/failed-and-repaired.toml",
+    "fixtures/failed-seeds.toml",
 ];
 
 /// A metric may move by this many times its measured rounding spread.

@@ -143,7 +143,8 @@ fn legend(cells: &[&CellResults]) -> String {
     format!(
         "{}. Mean ± standard error over the seeds that did not fail, at the final step. \
          f/d/r: failed seeds (left out of the means), diverged seeds (|x| > {DIVERGENCE_THRESHOLD:e}, \
-         scored) and seeds where the estimator repaired a covariance left indefinite by rounding.",
+         scored) and seeds whose estimator repaired a covariance left indefinite by rounding \
+         (none with the square-root EKF of every shipped solver).",
         seeds_note(cells)
     )
 }
