@@ -200,48 +200,34 @@ fn belief_info<'py>(
 }
 
 /// The experiments the package ships, for the environments `gymnasium.make` finds: Table I
-/// (SysID) and Table II (MIAC), as `(name, TOML)`.
-const SHIPPED: [(&str, &str); 10] = [
-    (
-        "table1-cartpole-full",
-        include_str!("../../harness/experiments/table1/cartpole-full.toml"),
-    ),
-    (
-        "table1-cartpole-partial",
-        include_str!("../../harness/experiments/table1/cartpole-partial.toml"),
-    ),
-    (
-        "table1-aircraft-full",
-        include_str!("../../harness/experiments/table1/aircraft-full.toml"),
-    ),
-    (
-        "table1-aircraft-partial",
-        include_str!("../../harness/experiments/table1/aircraft-partial.toml"),
-    ),
-    (
-        "table2-cartpole-full",
-        include_str!("../../harness/experiments/table2/cartpole-full.toml"),
-    ),
-    (
-        "table2-cartpole-partial",
-        include_str!("../../harness/experiments/table2/cartpole-partial.toml"),
-    ),
-    (
-        "table2-cartpole-upright-full",
-        include_str!("../../harness/experiments/table2/cartpole-upright-full.toml"),
-    ),
-    (
-        "table2-aircraft-full",
-        include_str!("../../harness/experiments/table2/aircraft-full.toml"),
-    ),
-    (
-        "table2-aircraft-partial",
-        include_str!("../../harness/experiments/table2/aircraft-partial.toml"),
-    ),
-    (
-        "table2-aircraft-trim-full",
-        include_str!("../../harness/experiments/table2/aircraft-trim-full.toml"),
-    ),
+/// (SysID), Table II (MIAC) and the benchmark suite's cells (`miac reproduce --suite`).
+const SHIPPED: [&str; 26] = [
+    include_str!("../../harness/experiments/table1/cartpole-full.toml"),
+    include_str!("../../harness/experiments/table1/cartpole-partial.toml"),
+    include_str!("../../harness/experiments/table1/aircraft-full.toml"),
+    include_str!("../../harness/experiments/table1/aircraft-partial.toml"),
+    include_str!("../../harness/experiments/table2/cartpole-full.toml"),
+    include_str!("../../harness/experiments/table2/cartpole-partial.toml"),
+    include_str!("../../harness/experiments/table2/cartpole-upright-full.toml"),
+    include_str!("../../harness/experiments/table2/aircraft-full.toml"),
+    include_str!("../../harness/experiments/table2/aircraft-partial.toml"),
+    include_str!("../../harness/experiments/table2/aircraft-trim-full.toml"),
+    include_str!("../../harness/experiments/suite/sysid-mass-spring-damper-full.toml"),
+    include_str!("../../harness/experiments/suite/sysid-mass-spring-damper-partial.toml"),
+    include_str!("../../harness/experiments/suite/miac-mass-spring-damper-full.toml"),
+    include_str!("../../harness/experiments/suite/miac-mass-spring-damper-partial.toml"),
+    include_str!("../../harness/experiments/suite/sysid-quadrotor-full.toml"),
+    include_str!("../../harness/experiments/suite/sysid-quadrotor-partial.toml"),
+    include_str!("../../harness/experiments/suite/miac-quadrotor-full.toml"),
+    include_str!("../../harness/experiments/suite/miac-quadrotor-partial.toml"),
+    include_str!("../../harness/experiments/suite/sysid-two-link-arm-full.toml"),
+    include_str!("../../harness/experiments/suite/sysid-two-link-arm-partial.toml"),
+    include_str!("../../harness/experiments/suite/miac-two-link-arm-full.toml"),
+    include_str!("../../harness/experiments/suite/miac-two-link-arm-partial.toml"),
+    include_str!("../../harness/experiments/suite/sysid-diff-drive-full.toml"),
+    include_str!("../../harness/experiments/suite/sysid-diff-drive-partial.toml"),
+    include_str!("../../harness/experiments/suite/miac-diff-drive-full.toml"),
+    include_str!("../../harness/experiments/suite/miac-diff-drive-partial.toml"),
 ];
 
 /// Every registered plant with every observability it defines and each task, as
@@ -260,7 +246,7 @@ fn environments() -> PyResult<Vec<(String, String)>> {
             .unwrap_or("full");
         for task in ["sysid", "miac"] {
             let id = format!("miac/{domain}-{observability}-{task}-v0");
-            let shipped = SHIPPED.iter().find(|(_, text)| {
+            let shipped = SHIPPED.iter().find(|text| {
                 let Ok(table) = text.parse::<toml::Table>() else {
                     return false;
                 };
@@ -270,7 +256,7 @@ fn environments() -> PyResult<Vec<(String, String)>> {
                     && field("task") == task
             });
             let text = match (shipped, task) {
-                (Some((_, text)), _) => (*text).to_owned(),
+                (Some(text), _) => (*text).to_owned(),
                 (None, "sysid") => {
                     let zeros = vec!["0.0"; spec.dims.nx].join(", ");
                     let r = vec!["0.0001"; spec.dims.na].join(", ");

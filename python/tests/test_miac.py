@@ -273,6 +273,13 @@ def test_check_env_passes_for_every_registered_environment():
 
     ids = [i for i in gymnasium.registry if i.startswith("miac/")]
     assert "miac/cartpole-full-sysid-v0" in ids and "miac/aircraft-partial-miac-v0" in ids
+    suite = [
+        f"miac/{plant}-{observability}-{task}-v0"
+        for plant in ("mass-spring-damper", "quadrotor", "two-link-arm", "diff-drive")
+        for observability in ("full", "partial")
+        for task in ("sysid", "miac")
+    ]
+    assert set(suite) <= set(ids), sorted(set(suite) - set(ids))
     for env_id in ids:
         env = gymnasium.make(env_id)
         check_env(env.unwrapped, skip_render_check=True)
