@@ -6,7 +6,11 @@
 //! Two checks on the suite's SysID cell, full observation:
 //!
 //! - the EKF's final `Σθθ` matches the Bayesian Cramér–Rao bound `(P₀θθ⁻¹ + I)⁻¹` of the realised
-//!   BiLQR inputs at the true θ, within the seeds' sampling error;
+//!   BiLQR inputs at the true θ, within the seeds' sampling error, and that bound lies far below
+//!   the prior. The bound is of whatever inputs were applied, so its first half checks the filter,
+//!   not the planner: it fails for a filter that misreads the observation noise (below). Its
+//!   second half needs the information term: with `λθ = 0` BiLQR's inputs are zero and the bound
+//!   stays at the prior;
 //! - BiLQR's inputs carry more information (`log det I`) than white Gaussian inputs of the same
 //!   energy on every seed, and do not once its information term is switched off (`λθ = 0`),
 //!   which is how we know the second check can fail.
@@ -16,6 +20,7 @@ use std::path::Path;
 use harness::nalgebra::{DMatrix, DVector};
 use harness::rand::SeedableRng;
 use harness::rand_chacha::ChaCha20Rng;
+use harness::solvers::{Belief, Estimator, SquareRootEkf};
 use harness::{Experiment, NoObserver, Registry, Seed, rollout};
 use rand_distr::{Distribution, StandardNormal};
 
@@ -41,10 +46,11 @@ fn experiment(registry: &Registry, lambda_theta: f64) -> Experiment {
     e
 }
 
-/// What a seed's BiLQR rollout gives: its truth, inputs and the EKF's final `Σθθ`.
+/// What a seed's BiLQR rollout gives: its truth, inputs, observations and the EKF's final `Σθθ`.
 struct Realised {
     theta: DVector<f64>,
     inputs: Vec<f64>,
+    observations: Vec<DVector<f64>>,
     theta_cov: DMatrix<f64>,
 }
 
@@ -62,6 +68,7 @@ fn realise(e: &Experiment, registry: &Registry, seed: u32) -> Realised {
     Realised {
         theta: r.initial_theta.clone(),
         inputs: r.steps.iter().map(|s| s.action[0]).collect(),
+        observations: r.steps.iter().map(|s| s.observation.clone()).collect(),
         theta_cov: r
             .final_belief
             .cov
@@ -179,17 +186,43 @@ fn mean_se(values: &[f64]) -> (f64, f64) {
     (mean, (var / n).sqrt())
 }
 
-#[test]
-fn the_ekf_reaches_the_cramer_rao_bound_of_bilqrs_inputs() {
-    let registry = Registry::builtin();
-    let e = experiment(&registry, 1.0);
-    // Per seed, log det of the EKF's Σθθ minus that of the bound, and the prior's log det minus
-    // the bound's (how much the inputs informed).
-    let (mut gaps, mut gains) = (Vec::new(), Vec::new());
-    for seed in 0..SEEDS {
-        let r = realise(&e, &registry, seed);
-        let bound = cramer_rao_bound(&e, &fisher_information(&e, &r.theta, &r.inputs));
-        gaps.push(log_det(&r.theta_cov) - log_det(&bound));
+/// The θ block of the final covariance of a square-root EKF that believes the observation noise
+/// is `scale · V`, run on a rollout's inputs and observations.
+fn refiltered_theta_cov(e: &Experiment, r: &Realised, scale: f64) -> DMatrix<f64> {
+    let spec = e.cell.plant.spec();
+    let nx = spec.dims.nx;
+    let v: Vec<String> = spec
+        .observation_noise
+        .diagonal()
+        .iter()
+        .map(|v| format!("{:?}", scale * v))
+        .collect();
+    let text = format!("{}\n[plant]\nv = [{}]\n", cell_text(), v.join(", "));
+    let misread = Experiment::from_toml(&text, &Registry::builtin()).unwrap();
+    let plant = misread.cell.plant.clone();
+    let mut ekf = SquareRootEkf::new(plant, Belief::from_prior(&spec.prior, nx));
+    for (u, o) in r.inputs.iter().zip(&r.observations) {
+        ekf.update(&DVector::from_element(1, *u), o).unwrap();
+    }
+    let cov = &ekf.belief().cov;
+    let n = cov.nrows();
+    cov.view((nx, nx), (n - nx, n - nx)).into_owned()
+}
+
+/// Over the seeds of BiLQR at `lambda_theta`: the mean and standard error of log det Σθθ of the
+/// filter (the rollout's own EKF, or one refiltering with `V` scaled by `misread_noise`) minus
+/// log det of the Cramér–Rao bound of the realised inputs, and the mean prior log det minus the
+/// bound's (how much the inputs informed).
+struct BoundCheck {
+    gap: f64,
+    gap_se: f64,
+    gain: f64,
+}
+
+impl BoundCheck {
+    fn measure(lambda_theta: f64, misread_noise: Option<f64>) -> Self {
+        let registry = Registry::builtin();
+        let e = experiment(&registry, lambda_theta);
         let nx = e.cell.plant.spec().dims.nx;
         let prior = e
             .cell
@@ -199,20 +232,65 @@ fn the_ekf_reaches_the_cramer_rao_bound_of_bilqrs_inputs() {
             .cov
             .view((nx, nx), (2, 2))
             .into_owned();
-        gains.push(log_det(&prior) - log_det(&bound));
+        let (mut gaps, mut gains) = (Vec::new(), Vec::new());
+        for seed in 0..SEEDS {
+            let r = realise(&e, &registry, seed);
+            let bound = cramer_rao_bound(&e, &fisher_information(&e, &r.theta, &r.inputs));
+            let filtered = match misread_noise {
+                None => r.theta_cov.clone(),
+                Some(scale) => refiltered_theta_cov(&e, &r, scale),
+            };
+            gaps.push(log_det(&filtered) - log_det(&bound));
+            gains.push(log_det(&prior) - log_det(&bound));
+        }
+        let (gap, gap_se) = mean_se(&gaps);
+        let (gain, _) = mean_se(&gains);
+        println!(
+            "λθ = {lambda_theta}, V misread ×{misread_noise:?}: log det Σθθ(EKF) − log det CRB: \
+             {gap:.4} ± {gap_se:.4} over {SEEDS} seeds; the bound is {gain:.2} below the prior's \
+             log det"
+        );
+        Self { gap, gap_se, gain }
     }
-    let (gap, gap_se) = mean_se(&gaps);
-    let (gain, _) = mean_se(&gains);
-    println!(
-        "log det Σθθ(EKF) − log det CRB: {gap:.4} ± {gap_se:.4} over {SEEDS} seeds; \
-         the bound is {gain:.2} below the prior's log det"
-    );
-    // The inputs inform: the bound is far below the prior.
-    assert!(gain > 3.0, "{gain}");
-    // The EKF's Σθθ is the bound's: its log det within 3 standard errors of the seeds' mean, and
-    // 0.005 (0.5% in determinant) for what the EKF's linearisation at its own estimate may cost.
+
+    /// The filter's log det within 3 standard errors of the seeds' mean of the bound's, and
+    /// 0.005 (0.5% in determinant) for what the EKF's linearisation at its own estimate may cost.
+    fn at_the_bound(&self) -> bool {
+        self.gap.abs() <= 3.0 * self.gap_se + 0.005
+    }
+}
+
+#[test]
+fn the_ekf_reaches_the_cramer_rao_bound_of_bilqrs_inputs() {
+    let check = BoundCheck::measure(1.0, None);
     // Measured: −0.0004 ± 0.0004 over 40 seeds, the bound 26.3 below the prior.
-    assert!(gap.abs() <= 3.0 * gap_se + 0.005, "{gap} ± {gap_se}");
+    assert!(check.gain > 3.0, "{}", check.gain);
+    assert!(check.at_the_bound(), "{} ± {}", check.gap, check.gap_se);
+}
+
+#[test]
+fn a_filter_that_misreads_the_observation_noise_misses_the_bound() {
+    // Refiltering with the true V is the rollout's own filter, at the bound; twice and half the
+    // true V make the filter's Σθθ too large and too small. Measured over 40 seeds: −0.0004 ±
+    // 0.0004, 0.230 ± 0.004 and −0.312 ± 0.004.
+    for scale in [1.0, 2.0, 0.5] {
+        let check = BoundCheck::measure(1.0, Some(scale));
+        assert_eq!(
+            check.at_the_bound(),
+            scale == 1.0,
+            "V ×{scale}: {} ± {}",
+            check.gap,
+            check.gap_se
+        );
+    }
+}
+
+#[test]
+fn without_its_information_term_bilqrs_inputs_leave_the_bound_at_the_prior() {
+    let check = BoundCheck::measure(0.0, None);
+    // Measured: the bound 1.98 below the prior (26.3 with λθ = 1), the filter still at it
+    // (0.025 ± 0.061).
+    assert!(check.gain <= 3.0, "{}", check.gain);
 }
 
 /// Per seed, `log det I` of BiLQR's realised inputs minus that of white Gaussian inputs scaled
