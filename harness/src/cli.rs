@@ -195,7 +195,11 @@ struct CostsCommand {
     /// Folder of the experiment files.
     #[arg(long, default_value = "harness/experiments")]
     experiments: PathBuf,
-    /// Writes the table into EXPERIMENTS/costs.toml instead of printing it.
+    /// Measures the benchmark suite's cells (`reproduce --suite`) instead of the paper's.
+    #[arg(long)]
+    suite: bool,
+    /// Writes the measured cells into EXPERIMENTS/costs.toml, keeping its other cells, instead
+    /// of printing them.
     #[arg(long)]
     write: bool,
     /// Shard counts at which to compare the splits.
@@ -567,17 +571,20 @@ fn costs(command: CostsCommand, registry: &Registry) -> Result<(), CliError> {
         results,
         seeds,
         experiments,
+        suite,
         write,
         balance,
     } = command;
-    let cells: Vec<_> = paper::load_cells(&experiments, paper::CellSet::Paper, registry, seeds)?
+    let cells: Vec<_> = paper::load_cells(&experiments, paper::cell_set(suite), registry, seeds)?
         .into_iter()
         .map(|(_, e)| e)
         .collect();
     let (measured, seconds) = CostTable::measure(&results, &cells)?;
     let file = experiments.join("costs.toml");
     if write {
-        fs::write_atomic(&file, measured.to_toml().as_bytes()).map_err(|source| WriteError {
+        let mut table = CostTable::read(&file)?;
+        table.cells.extend(measured.cells);
+        fs::write_atomic(&file, table.to_toml().as_bytes()).map_err(|source| WriteError {
             path: file.clone(),
             source,
         })?;

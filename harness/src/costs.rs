@@ -50,6 +50,11 @@ pub enum CostsError {
         path: PathBuf,
         source: serde_json::Error,
     },
+    #[error("{path}: not a table of measured costs: {source}")]
+    Table {
+        path: PathBuf,
+        source: toml::de::Error,
+    },
     #[error(
         "{path}: planning times of {found} seeds, not {expected}; give `miac costs` the --seeds \
          the run used"
@@ -65,7 +70,8 @@ pub enum CostsError {
 const HEADER: &str = "\
 # Measured cost of a seed of each cell, for the shards' split (harness/src/costs.rs): per solver,
 # the mean planning seconds of a seed in the cell's timings.json. Refreshed by
-# `miac costs --results RESULTS --seeds N --write` after `miac reproduce --seeds N --out RESULTS`;
+# `miac costs --results RESULTS --seeds N [--suite] --write` after
+# `miac reproduce --seeds N [--suite] --out RESULTS`;
 # compiled in, so a new table takes a rebuild. A cell or solver without an entry is estimated
 # from its size (steps times the square of the belief's length) at the solver's median measured
 # seconds per unit of size.
@@ -79,6 +85,21 @@ impl CostTable {
             // A unit test parses the file: a build whose table does not parse fails its tests.
             toml::from_str(include_str!("../experiments/costs.toml")).unwrap_or_default()
         })
+    }
+
+    /// The table in `path` (a `costs.toml`), empty where there is no such file.
+    pub fn read(path: &Path) -> Result<Self, CostsError> {
+        match std::fs::read_to_string(path) {
+            Ok(text) => toml::from_str(&text).map_err(|source| CostsError::Table {
+                path: path.to_owned(),
+                source,
+            }),
+            Err(error) if error.kind() == io::ErrorKind::NotFound => Ok(Self::default()),
+            Err(source) => Err(CostsError::Read {
+                path: path.to_owned(),
+                source,
+            }),
+        }
     }
 
     /// The table of `experiments` as measured in `results/<name>/timings.json`, with the
