@@ -263,18 +263,20 @@ mod tests {
 
     #[test]
     fn the_shipped_table_parses_and_measures_every_cell_of_the_reproduction() {
-        let text = include_str!("../experiments/costs.toml");
-        let table: CostTable = toml::from_str(text).unwrap();
+        let table = CostTable::read(Path::new("experiments/costs.toml")).unwrap();
         assert_eq!(&table, CostTable::shipped());
         let registry = Registry::builtin();
-        let cells = crate::paper::load_cells(
-            Path::new("experiments"),
-            crate::paper::CellSet::Paper,
-            &registry,
-            None,
-        )
-        .unwrap();
+        let sets = [crate::paper::CellSet::Paper, crate::paper::CellSet::Suite];
+        let cells = sets.into_iter().flat_map(|set| {
+            crate::paper::load_cells(Path::new("experiments"), set, &registry, None).unwrap()
+        });
         for (_, experiment) in cells {
+            // Both reproductions' cells are measured.
+            assert!(
+                table.cells.contains_key(&experiment.name),
+                "{}",
+                experiment.name
+            );
             let cost = table.cell_cost(&experiment);
             assert!(cost.seconds > 0.0, "{}", experiment.name);
             // A cell the table has is measured whole, its solvers that do not apply at 0 s; a
@@ -283,6 +285,18 @@ mod tests {
                 assert_eq!(cost.estimated, Vec::<String>::new(), "{}", experiment.name);
             }
         }
+    }
+
+    #[test]
+    fn a_missing_table_reads_as_empty_and_a_malformed_one_is_an_error() {
+        let folder = std::env::temp_dir().join(format!("miac-costs-read-{}", std::process::id()));
+        std::fs::create_dir_all(&folder).unwrap();
+        let path = folder.join("costs.toml");
+        assert_eq!(CostTable::read(&path).unwrap(), CostTable::default());
+        std::fs::write(&path, "[cells.x]\nsize = \"big\"\n").unwrap();
+        let error = CostTable::read(&path).unwrap_err();
+        assert!(matches!(error, CostsError::Table { .. }), "{error}");
+        std::fs::remove_dir_all(&folder).unwrap();
     }
 
     #[test]
