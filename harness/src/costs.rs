@@ -50,6 +50,11 @@ pub enum CostsError {
         path: PathBuf,
         source: serde_json::Error,
     },
+    #[error("{path}: not a table of measured costs: {source}")]
+    Table {
+        path: PathBuf,
+        source: toml::de::Error,
+    },
     #[error(
         "{path}: planning times of {found} seeds, not {expected}; give `miac costs` the --seeds \
          the run used"
@@ -65,7 +70,8 @@ pub enum CostsError {
 const HEADER: &str = "\
 # Measured cost of a seed of each cell, for the shards' split (harness/src/costs.rs): per solver,
 # the mean planning seconds of a seed in the cell's timings.json. Refreshed by
-# `miac costs --results RESULTS --seeds N --write` after `miac reproduce --seeds N --out RESULTS`;
+# `miac costs --results RESULTS --seeds N [--suite] --write` after
+# `miac reproduce --seeds N [--suite] --out RESULTS`;
 # compiled in, so a new table takes a rebuild. A cell or solver without an entry is estimated
 # from its size (steps times the square of the belief's length) at the solver's median measured
 # seconds per unit of size.
@@ -79,6 +85,21 @@ impl CostTable {
             // A unit test parses the file: a build whose table does not parse fails its tests.
             toml::from_str(include_str!("../experiments/costs.toml")).unwrap_or_default()
         })
+    }
+
+    /// The table in `path` (a `costs.toml`), empty where there is no such file.
+    pub fn read(path: &Path) -> Result<Self, CostsError> {
+        match std::fs::read_to_string(path) {
+            Ok(text) => toml::from_str(&text).map_err(|source| CostsError::Table {
+                path: path.to_owned(),
+                source,
+            }),
+            Err(error) if error.kind() == io::ErrorKind::NotFound => Ok(Self::default()),
+            Err(source) => Err(CostsError::Read {
+                path: path.to_owned(),
+                source,
+            }),
+        }
     }
 
     /// The table of `experiments` as measured in `results/<name>/timings.json`, with the
@@ -242,18 +263,20 @@ mod tests {
 
     #[test]
     fn the_shipped_table_parses_and_measures_every_cell_of_the_reproduction() {
-        let text = include_str!("../experiments/costs.toml");
-        let table: CostTable = toml::from_str(text).unwrap();
+        let table = CostTable::read(Path::new("experiments/costs.toml")).unwrap();
         assert_eq!(&table, CostTable::shipped());
         let registry = Registry::builtin();
-        let cells = crate::paper::load_cells(
-            Path::new("experiments"),
-            crate::paper::CellSet::Paper,
-            &registry,
-            None,
-        )
-        .unwrap();
+        let sets = [crate::paper::CellSet::Paper, crate::paper::CellSet::Suite];
+        let cells = sets.into_iter().flat_map(|set| {
+            crate::paper::load_cells(Path::new("experiments"), set, &registry, None).unwrap()
+        });
         for (_, experiment) in cells {
+            // Both reproductions' cells are measured.
+            assert!(
+                table.cells.contains_key(&experiment.name),
+                "{}",
+                experiment.name
+            );
             let cost = table.cell_cost(&experiment);
             assert!(cost.seconds > 0.0, "{}", experiment.name);
             // A cell the table has is measured whole, its solvers that do not apply at 0 s; a
@@ -262,6 +285,18 @@ mod tests {
                 assert_eq!(cost.estimated, Vec::<String>::new(), "{}", experiment.name);
             }
         }
+    }
+
+    #[test]
+    fn a_missing_table_reads_as_empty_and_a_malformed_one_is_an_error() {
+        let folder = std::env::temp_dir().join(format!("miac-costs-read-{}", std::process::id()));
+        std::fs::create_dir_all(&folder).unwrap();
+        let path = folder.join("costs.toml");
+        assert_eq!(CostTable::read(&path).unwrap(), CostTable::default());
+        std::fs::write(&path, "[cells.x]\nsize = \"big\"\n").unwrap();
+        let error = CostTable::read(&path).unwrap_err();
+        assert!(matches!(error, CostsError::Table { .. }), "{error}");
+        std::fs::remove_dir_all(&folder).unwrap();
     }
 
     #[test]
