@@ -124,6 +124,11 @@ impl SmoothDynamics<4, 1, 1, 6> for CartPole {
         wrap_angle(x[ANGLE] - spec.goal[ANGLE]).abs() <= SUCCESS_BAND
     }
 
+    /// `f` is nonlinear in `ψ`, `ψ̇`, `m_p` and the force; `p` and `ṗ` enter it linearly.
+    fn nonlinear_arguments(&self) -> [bool; 6] {
+        [false, true, false, true, true, true]
+    }
+
     fn sample_truth(
         &self,
         spec: &PlantSpec,

@@ -52,6 +52,15 @@ pub trait SmoothDynamics<const NX: usize, const NTHETA: usize, const NA: usize, 
     /// Whether the true state `x` meets the MIAC objective of `spec` (its goal) at this step.
     fn success(&self, x: &[f64; NX], spec: &PlantSpec) -> bool;
 
+    /// Which entries of `z = [x, θ, a]` `f` is nonlinear in: those whose column of `∂f/∂z` is
+    /// not constant. The Hessians and third derivatives of `f` are zero outside these rows and
+    /// columns, so they are taken along these entries only. By default every entry; a plant that
+    /// lists fewer must list each entry some column of `∂f/∂z` depends on (the derivative check,
+    /// `check_derivatives`, finds a missing one at its random points).
+    fn nonlinear_arguments(&self) -> [bool; NZ] {
+        [true; NZ]
+    }
+
     /// Draws the true initial state and parameters; by default from `spec.prior`.
     fn sample_truth(
         &self,
@@ -141,6 +150,102 @@ where
     fn state(x: &[f64]) -> [f64; NX] {
         std::array::from_fn(|i| x[i])
     }
+
+    /// The entries of `z` that `f` is nonlinear in, first, and how many they are.
+    fn nonlinear_directions(&self) -> ([usize; NZ], usize) {
+        let nonlinear = self.dynamics.nonlinear_arguments();
+        let mut directions = [0; NZ];
+        let mut count = 0;
+        for k in (0..NZ).filter(|&k| nonlinear[k]) {
+            directions[count] = k;
+            count += 1;
+        }
+        (directions, count)
+    }
+
+    /// `f` at `z` in second-order duals along the `M` entries `directions` of `z`, the other
+    /// entries constants; each `z_j` is first lifted to `T` by `lift(z_j, j)`.
+    fn step_along<T: DualNumber, const M: usize>(
+        &self,
+        (x, theta, a): (&[f64], &[f64], &[f64]),
+        directions: &[usize; M],
+        lift: impl Fn(f64, usize) -> T,
+    ) -> [Dual2SVec<T, M>; NX] {
+        self.step_at(x, theta, a, |v, j| {
+            let lifted = Dual2SVec::<T, M>::from_re(lift(v, j));
+            match directions.iter().position(|&k| k == j) {
+                Some(p) => lifted.derivative(p),
+                None => lifted,
+            }
+        })
+    }
+
+    /// `out[i] += ∂²f_i/∂z²` in the rows and columns `directions`.
+    fn dynamics_hessians_along<const M: usize>(
+        &self,
+        directions: &[usize; M],
+        x: &[f64],
+        theta: &[f64],
+        a: &[f64],
+        out: &mut [DMatrix<f64>],
+    ) {
+        let f = self.step_along((x, theta, a), directions, |v, _| v);
+        for (h, fi) in out.iter_mut().zip(f.iter()) {
+            let second = fi.v2.unwrap_generic(Const::<M>, Const::<M>);
+            for (q, &l) in directions.iter().enumerate() {
+                for (p, &k) in directions.iter().enumerate() {
+                    h[(k, l)] += second[(p, q)];
+                }
+            }
+        }
+    }
+
+    /// `out += ` the Hessian of `⟨W, ∂f/∂s⟩` in the rows and columns `directions`.
+    fn weighted_jacobian_hessian_along<const M: usize>(
+        &self,
+        directions: &[usize; M],
+        x: &[f64],
+        theta: &[f64],
+        a: &[f64],
+        weights: &DMatrix<f64>,
+        out: &mut DMatrix<f64>,
+    ) {
+        // s_j moves by ε_k W_kj: component k's inner derivative is its row of W times ∂f_k/∂s.
+        let f = self.step_along((x, theta, a), directions, |v, j| {
+            let eps =
+                (j < NX + NTHETA).then(|| SVector::<f64, NX>::from_fn(|k, _| weights[(k, j)]));
+            DualSVec64::new(v, Derivative::new(eps))
+        });
+        for (i, fi) in f.iter().enumerate() {
+            if let Some(second) = &fi.v2.0 {
+                for (q, &l) in directions.iter().enumerate() {
+                    for (p, &k) in directions.iter().enumerate() {
+                        out[(k, l)] += second[(p, q)].eps.0.as_ref().map_or(0.0, |eps| eps[i]);
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// `$self.$method::<M>(&directions, args…)` with `directions` the `M` entries of `z` that `f` is
+/// nonlinear in: monomorphised for the counts from 2 to 8 below `NZ`, and along every entry of
+/// `z` for any other count.
+macro_rules! along_nonlinear_arguments {
+    ($self:ident . $method:ident ($($arg:expr),*)) => {{
+        let (directions, count) = $self.nonlinear_directions();
+        let first = |p| directions[p];
+        match count {
+            2 if 2 < NZ => $self.$method::<2>(&std::array::from_fn(first), $($arg),*),
+            3 if 3 < NZ => $self.$method::<3>(&std::array::from_fn(first), $($arg),*),
+            4 if 4 < NZ => $self.$method::<4>(&std::array::from_fn(first), $($arg),*),
+            5 if 5 < NZ => $self.$method::<5>(&std::array::from_fn(first), $($arg),*),
+            6 if 6 < NZ => $self.$method::<6>(&std::array::from_fn(first), $($arg),*),
+            7 if 7 < NZ => $self.$method::<7>(&std::array::from_fn(first), $($arg),*),
+            8 if 8 < NZ => $self.$method::<8>(&std::array::from_fn(first), $($arg),*),
+            _ => $self.$method::<NZ>(&std::array::from_fn(|k| k), $($arg),*),
+        }
+    }};
 }
 
 impl<P, const NX: usize, const NTHETA: usize, const NA: usize, const NZ: usize> Plant
@@ -210,15 +315,10 @@ where
     }
 
     fn dynamics_hessians(&self, x: &[f64], theta: &[f64], a: &[f64], out: &mut [DMatrix<f64>]) {
-        let f = self.step_at(x, theta, a, |v, k| {
-            Dual2SVec64::<NZ>::from_re(v).derivative(k)
-        });
-        for (h, fi) in out.iter_mut().zip(f.iter()) {
-            let second = fi.v2.unwrap_generic(Const::<NZ>, Const::<NZ>);
-            for (entry, v) in h.iter_mut().zip(second.iter()) {
-                *entry = *v;
-            }
+        for h in out.iter_mut() {
+            h.fill(0.0);
         }
+        along_nonlinear_arguments!(self.dynamics_hessians_along(x, theta, a, out));
     }
 
     fn observation_hessians(&self, x: &[f64], out: &mut [DMatrix<f64>]) {
@@ -244,21 +344,8 @@ where
         weights: &DMatrix<f64>,
         out: &mut DMatrix<f64>,
     ) -> Result<(), ThirdDerivativesUnavailable> {
-        // s_j moves by ε_k W_kj: component k's inner derivative is its row of W times ∂f_k/∂s.
-        let f = self.step_at(x, theta, a, |v, j| {
-            let eps =
-                (j < NX + NTHETA).then(|| SVector::<f64, NX>::from_fn(|k, _| weights[(k, j)]));
-            Dual2SVec::<DualSVec64<NX>, NZ>::from_re(DualSVec64::new(v, Derivative::new(eps)))
-                .derivative(j)
-        });
         out.fill(0.0);
-        for (i, fi) in f.iter().enumerate() {
-            if let Some(second) = &fi.v2.0 {
-                for (entry, v) in out.iter_mut().zip(second.iter()) {
-                    *entry += v.eps.0.as_ref().map_or(0.0, |eps| eps[i]);
-                }
-            }
-        }
+        along_nonlinear_arguments!(self.weighted_jacobian_hessian_along(x, theta, a, weights, out));
         Ok(())
     }
 
@@ -277,5 +364,68 @@ where
     fn sketch(&self, x: &[f64], theta: &[f64]) -> Option<Sketch> {
         self.dynamics
             .sketch(&Self::state(x), &std::array::from_fn(|i| theta[i]))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use nalgebra::DMatrix;
+
+    use super::*;
+    use crate::{CartPole, CartPoleVariant};
+
+    /// The cart-pole's equations without its list of nonlinear arguments: every derivative is
+    /// taken along all six entries of `z`.
+    struct AlongEveryEntry(CartPole);
+
+    impl SmoothDynamics<4, 1, 1, 6> for AlongEveryEntry {
+        fn step<D: DualNumber>(&self, x: &[D; 4], theta: &[D; 1], a: &[D; 1]) -> [D; 4] {
+            self.0.step(x, theta, a)
+        }
+
+        fn success(&self, x: &[f64; 4], spec: &PlantSpec) -> bool {
+            self.0.success(x, spec)
+        }
+    }
+
+    /// Along the four entries the cart-pole lists, its Hessians and third derivatives are those
+    /// along all six, entry for entry, at points off the prior and at the hanging rest state,
+    /// where `ψ̇`'s column of the Hessians is zero but not its third derivatives.
+    #[test]
+    fn derivatives_along_the_nonlinear_arguments_equal_those_along_every_entry() {
+        let listed = CartPole::plant(CartPoleVariant::Paper {
+            full_observation: true,
+        });
+        let every = SmoothPlant::new(AlongEveryEntry(CartPole), listed.spec().clone());
+        let points = [
+            [0.3, 1.2, -0.4, 0.9, 1.7, 2.5],
+            [-1.1, 2.9, 0.6, -1.3, 0.4, -7.0],
+            [0.0, 0.0, 0.0, 0.0, 1.0, 0.0],
+        ];
+        let weights = DMatrix::from_fn(4, 5, |i, j| ((3 * i + 5 * j) % 7) as f64 - 3.0);
+        for z in points {
+            let (x, rest) = z.split_at(4);
+            let (theta, a) = rest.split_at(1);
+            let hessians = |plant: &dyn Plant| {
+                let mut out = vec![DMatrix::from_element(6, 6, f64::NAN); 4];
+                plant.dynamics_hessians(x, theta, a, &mut out);
+                out
+            };
+            let third = |plant: &dyn Plant| {
+                let mut out = DMatrix::from_element(6, 6, f64::NAN);
+                plant
+                    .weighted_jacobian_hessian(x, theta, a, &weights, &mut out)
+                    .unwrap();
+                out
+            };
+            assert_eq!(hessians(&listed), hessians(&every), "Hessians at {z:?}");
+            assert_eq!(third(&listed), third(&every), "third derivatives at {z:?}");
+        }
+        let rest = (&[0.0; 4], &[1.0], &[0.0]);
+        let mut third = DMatrix::zeros(6, 6);
+        listed
+            .weighted_jacobian_hessian(rest.0, rest.1, rest.2, &weights, &mut third)
+            .unwrap();
+        assert_ne!(third[(3, 3)], 0.0, "∂³f/∂ψ̇²∂s at rest");
     }
 }
