@@ -229,13 +229,15 @@ where
 }
 
 /// `$self.$method::<M>(&directions, args…)` with `directions` the `M` entries of `z` that `f` is
-/// nonlinear in: monomorphised for the counts from 2 to 8 below `NZ`, and along every entry of
-/// `z` for any other count.
+/// nonlinear in: nothing if there are none (the outputs stay zero), monomorphised for the counts
+/// from 1 to 8 below `NZ`, and along every entry of `z` for any other count.
 macro_rules! along_nonlinear_arguments {
     ($self:ident . $method:ident ($($arg:expr),*)) => {{
         let (directions, count) = $self.nonlinear_directions();
         let first = |p| directions[p];
         match count {
+            0 => {}
+            1 if 1 < NZ => $self.$method::<1>(&std::array::from_fn(first), $($arg),*),
             2 if 2 < NZ => $self.$method::<2>(&std::array::from_fn(first), $($arg),*),
             3 if 3 < NZ => $self.$method::<3>(&std::array::from_fn(first), $($arg),*),
             4 if 4 < NZ => $self.$method::<4>(&std::array::from_fn(first), $($arg),*),
