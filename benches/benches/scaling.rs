@@ -5,7 +5,7 @@
 //! least-squares fit of log(time) on log(n) over the synthetic plant prints the exponent, and
 //! `scaling.svg` in criterion's folder of the group draws every point with the fit.
 
-use std::path::PathBuf;
+use std::path::Path;
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -85,7 +85,7 @@ fn fit(points: &[Point]) -> (f64, f64) {
 /// Log–log axes: milliseconds an iteration against the joint size, the synthetic plant's points
 /// and fit, the quadrotor's point.
 fn draw(
-    path: &PathBuf,
+    path: &Path,
     synthetic: &[Point],
     quadrotor: &Point,
     (exponent, intercept): (f64, f64),
@@ -173,18 +173,13 @@ fn scaling(c: &mut Criterion) {
         quadrotor.n,
         quadrotor.seconds / synthetic[0].seconds
     );
-    let target = std::env::var_os("CARGO_TARGET_DIR").map_or_else(
-        || PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../target"),
-        PathBuf::from,
-    );
-    let folder = target.join("criterion").join(GROUP);
-    let path = folder.join("scaling.svg");
-    match std::fs::create_dir_all(&folder)
+    let drawn = miac_benches::figure_folder(GROUP)
+        .map(|folder| folder.join("scaling.svg"))
         .map_err(Into::into)
-        .and_then(|()| draw(&path, &synthetic, &quadrotor, line))
-    {
-        Ok(()) => println!("drew {}", path.display()),
-        Err(error) => eprintln!("error: cannot draw {}: {error}", path.display()),
+        .and_then(|path| draw(&path, &synthetic, &quadrotor, line).map(|()| path));
+    match drawn {
+        Ok(path) => println!("drew {}", path.display()),
+        Err(error) => eprintln!("error: cannot draw {GROUP}/scaling.svg: {error}"),
     }
 }
 

@@ -3,7 +3,7 @@
 //! own rollouts, which times BiLQR's plans on exactly the beliefs and warm starts they met there.
 
 use std::ops::Range;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -284,4 +284,16 @@ mod tests {
         let mut replay = WarmPlanReplay::new(&experiment.cell, solver, &episodes);
         replay.time_warm_plans(replay.warm_plans_per_pass());
     }
+}
+
+/// The folder criterion writes a group's reports to (`$CARGO_TARGET_DIR/criterion/<group>`),
+/// created, for the figures a benchmark draws beside them.
+pub fn figure_folder(group: &str) -> std::io::Result<PathBuf> {
+    let target = std::env::var_os("CARGO_TARGET_DIR").map_or_else(
+        || PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../target"),
+        PathBuf::from,
+    );
+    let folder = target.join("criterion").join(group);
+    std::fs::create_dir_all(&folder)?;
+    Ok(folder)
 }
