@@ -195,14 +195,9 @@ fn small_product_crossover(_: &mut Criterion) {
             faer_ns / fixed_ns
         );
     }
-    let drawn = miac_benches::figure_folder(CROSSOVER)
-        .map(|folder| folder.join("small_products.svg"))
-        .map_err(Into::into)
-        .and_then(|path| draw_crossover(&path, &points).map(|()| path));
-    match drawn {
-        Ok(path) => println!("drew {}", path.display()),
-        Err(error) => eprintln!("error: cannot draw {CROSSOVER}/small_products.svg: {error}"),
-    }
+    miac_benches::write_figure(CROSSOVER, "small_products.svg", |path| {
+        draw_crossover(path, &points)
+    });
 }
 
 criterion_group!(

@@ -173,14 +173,9 @@ fn scaling(c: &mut Criterion) {
         quadrotor.n,
         quadrotor.seconds / synthetic[0].seconds
     );
-    let drawn = miac_benches::figure_folder(GROUP)
-        .map(|folder| folder.join("scaling.svg"))
-        .map_err(Into::into)
-        .and_then(|path| draw(&path, &synthetic, &quadrotor, line).map(|()| path));
-    match drawn {
-        Ok(path) => println!("drew {}", path.display()),
-        Err(error) => eprintln!("error: cannot draw {GROUP}/scaling.svg: {error}"),
-    }
+    miac_benches::write_figure(GROUP, "scaling.svg", |path| {
+        draw(path, &synthetic, &quadrotor, line)
+    });
 }
 
 criterion_group!(benches, scaling);

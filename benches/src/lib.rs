@@ -286,14 +286,25 @@ mod tests {
     }
 }
 
-/// The folder criterion writes a group's reports to (`$CARGO_TARGET_DIR/criterion/<group>`),
-/// created, for the figures a benchmark draws beside them.
-pub fn figure_folder(group: &str) -> std::io::Result<PathBuf> {
+/// Draws a figure with `draw` into `$CARGO_TARGET_DIR/criterion/<group>/<file>`, beside the
+/// group's criterion reports, and says where (or why not) on the console.
+pub fn write_figure(
+    group: &str,
+    file: &str,
+    draw: impl FnOnce(&Path) -> Result<(), Box<dyn std::error::Error>>,
+) {
     let target = std::env::var_os("CARGO_TARGET_DIR").map_or_else(
         || PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../target"),
         PathBuf::from,
     );
-    let folder = target.join("criterion").join(group);
-    std::fs::create_dir_all(&folder)?;
-    Ok(folder)
+    let path = target.join("criterion").join(group).join(file);
+    let drawn = path
+        .parent()
+        .map_or(Ok(()), std::fs::create_dir_all)
+        .map_err(Into::into)
+        .and_then(|()| draw(&path));
+    match drawn {
+        Ok(()) => println!("drew {}", path.display()),
+        Err(error) => eprintln!("error: cannot draw {}: {error}", path.display()),
+    }
 }
