@@ -107,7 +107,7 @@ impl SquareRootEkf {
         self.update_array.copy_from(&r);
         let n = self.n_n.nrows();
         let factor = self.belief.factor.as_mut().expect("kept from the start");
-        transpose_into(factor, &r.view((ny, ny), (n, n)).into_owned());
+        factor.tr_copy_from(&r.view((ny, ny), (n, n)));
     }
 }
 
@@ -175,11 +175,8 @@ impl Estimator for SquareRootEkf {
 
 /// `out`'s block at `(row, col)` = `srcᵀ`.
 fn transpose_into_block(out: &mut DMatrix<f64>, (row, col): (usize, usize), src: &DMatrix<f64>) {
-    for j in 0..src.ncols() {
-        for i in 0..src.nrows() {
-            out[(row + j, col + i)] = src[(i, j)];
-        }
-    }
+    out.view_mut((row, col), (src.ncols(), src.nrows()))
+        .tr_copy_from(src);
 }
 
 /// `R` of the QR factorisation of a tall `array` (m×n, m ≥ n): upper triangular with a
