@@ -7,6 +7,7 @@ use std::sync::{Arc, Mutex};
 
 use harness::experiment::{Cell, Experiment, Task, file_name_of};
 use harness::nalgebra::DVector;
+use harness::paper::{CELL_TEXTS, SUITE_CELL_TEXTS};
 use harness::registry::Registry;
 use harness::score::{Metric, SeedOutcome, score_rollout};
 use harness::solvers::Plan as RustPlan;
@@ -199,37 +200,6 @@ fn belief_info<'py>(
     Ok(info)
 }
 
-/// The experiments the package ships, for the environments `gymnasium.make` finds: Table I
-/// (SysID), Table II (MIAC) and the benchmark suite's cells (`miac reproduce --suite`).
-const SHIPPED: [&str; 26] = [
-    include_str!("../../harness/experiments/table1/cartpole-full.toml"),
-    include_str!("../../harness/experiments/table1/cartpole-partial.toml"),
-    include_str!("../../harness/experiments/table1/aircraft-full.toml"),
-    include_str!("../../harness/experiments/table1/aircraft-partial.toml"),
-    include_str!("../../harness/experiments/table2/cartpole-full.toml"),
-    include_str!("../../harness/experiments/table2/cartpole-partial.toml"),
-    include_str!("../../harness/experiments/table2/cartpole-upright-full.toml"),
-    include_str!("../../harness/experiments/table2/aircraft-full.toml"),
-    include_str!("../../harness/experiments/table2/aircraft-partial.toml"),
-    include_str!("../../harness/experiments/table2/aircraft-trim-full.toml"),
-    include_str!("../../harness/experiments/suite/sysid-mass-spring-damper-full.toml"),
-    include_str!("../../harness/experiments/suite/sysid-mass-spring-damper-partial.toml"),
-    include_str!("../../harness/experiments/suite/miac-mass-spring-damper-full.toml"),
-    include_str!("../../harness/experiments/suite/miac-mass-spring-damper-partial.toml"),
-    include_str!("../../harness/experiments/suite/sysid-quadrotor-full.toml"),
-    include_str!("../../harness/experiments/suite/sysid-quadrotor-partial.toml"),
-    include_str!("../../harness/experiments/suite/miac-quadrotor-full.toml"),
-    include_str!("../../harness/experiments/suite/miac-quadrotor-partial.toml"),
-    include_str!("../../harness/experiments/suite/sysid-two-link-arm-full.toml"),
-    include_str!("../../harness/experiments/suite/sysid-two-link-arm-partial.toml"),
-    include_str!("../../harness/experiments/suite/miac-two-link-arm-full.toml"),
-    include_str!("../../harness/experiments/suite/miac-two-link-arm-partial.toml"),
-    include_str!("../../harness/experiments/suite/sysid-diff-drive-full.toml"),
-    include_str!("../../harness/experiments/suite/sysid-diff-drive-partial.toml"),
-    include_str!("../../harness/experiments/suite/miac-diff-drive-full.toml"),
-    include_str!("../../harness/experiments/suite/miac-diff-drive-partial.toml"),
-];
-
 /// Every registered plant with every observability it defines and each task, as
 /// `(environment id, TOML)`: the shipped experiment of that cell where there is one, else the
 /// cell with Table I's SysID cost (no state or terminal weight, `r = 1e-4` on every input,
@@ -246,7 +216,7 @@ fn environments() -> PyResult<Vec<(String, String)>> {
             .unwrap_or("full");
         for task in ["sysid", "miac"] {
             let id = format!("miac/{domain}-{observability}-{task}-v0");
-            let shipped = SHIPPED.iter().find(|text| {
+            let shipped = CELL_TEXTS.iter().chain(SUITE_CELL_TEXTS).find(|text| {
                 let Ok(table) = text.parse::<toml::Table>() else {
                     return false;
                 };

@@ -20,44 +20,58 @@ pub enum Role {
     TimeVarying,
 }
 
-/// The suite's experiment files, relative to the experiments folder: per plant SysID then MIAC,
-/// full then partial.
-pub const SUITE_CELLS: [(&str, Role); 16] = [
-    ("suite/sysid-mass-spring-damper-full.toml", Role::TableOne),
-    (
-        "suite/sysid-mass-spring-damper-partial.toml",
-        Role::TableOne,
-    ),
-    ("suite/sysid-quadrotor-full.toml", Role::TableOne),
-    ("suite/sysid-quadrotor-partial.toml", Role::TableOne),
-    ("suite/sysid-two-link-arm-full.toml", Role::TableOne),
-    ("suite/sysid-two-link-arm-partial.toml", Role::TableOne),
-    ("suite/sysid-diff-drive-full.toml", Role::TableOne),
-    ("suite/sysid-diff-drive-partial.toml", Role::TableOne),
-    ("suite/miac-mass-spring-damper-full.toml", Role::TableTwo),
-    ("suite/miac-mass-spring-damper-partial.toml", Role::TableTwo),
-    ("suite/miac-quadrotor-full.toml", Role::TableTwo),
-    ("suite/miac-quadrotor-partial.toml", Role::TableTwo),
-    ("suite/miac-two-link-arm-full.toml", Role::TableTwo),
-    ("suite/miac-two-link-arm-partial.toml", Role::TableTwo),
-    ("suite/miac-diff-drive-full.toml", Role::TableTwo),
-    ("suite/miac-diff-drive-partial.toml", Role::TableTwo),
-];
+/// `$files`, the experiment files of a set relative to the experiments folder with where each
+/// cell's numbers go, and `$texts`, the same files' texts compiled in (in the same order), for
+/// front ends without the experiments folder (the Python package's environments): one list, so
+/// the two cannot drift apart.
+macro_rules! cell_files {
+    ($(#[$doc:meta])* $files:ident, $texts:ident: [$($file:literal => $role:ident,)*]) => {
+        $(#[$doc])*
+        pub const $files: &[(&str, Role)] = &[$(($file, Role::$role)),*];
+        #[doc = concat!("The texts of [`", stringify!($files), "`], in its order.")]
+        pub const $texts: &[&str] = &[$(include_str!(concat!("../../experiments/", $file))),*];
+    };
+}
 
-/// The experiment files, relative to the experiments folder, in the tables' order.
-pub const CELLS: [(&str, Role); 11] = [
-    ("table1/cartpole-full.toml", Role::TableOne),
-    ("table1/cartpole-partial.toml", Role::TableOne),
-    ("table1/aircraft-full.toml", Role::TableOne),
-    ("table1/aircraft-partial.toml", Role::TableOne),
-    ("table2/cartpole-full.toml", Role::TableTwo),
-    ("table2/cartpole-partial.toml", Role::TableTwo),
-    ("table2/aircraft-full.toml", Role::TableTwo),
-    ("table2/aircraft-partial.toml", Role::TableTwo),
-    ("table2/cartpole-upright-full.toml", Role::TableTwo),
-    ("table2/aircraft-trim-full.toml", Role::TableTwo),
-    ("time-varying.toml", Role::TimeVarying),
-];
+cell_files! {
+    /// The suite's experiment files, relative to the experiments folder: per plant SysID then
+    /// MIAC, full then partial.
+    SUITE_CELLS, SUITE_CELL_TEXTS: [
+        "suite/sysid-mass-spring-damper-full.toml" => TableOne,
+        "suite/sysid-mass-spring-damper-partial.toml" => TableOne,
+        "suite/sysid-quadrotor-full.toml" => TableOne,
+        "suite/sysid-quadrotor-partial.toml" => TableOne,
+        "suite/sysid-two-link-arm-full.toml" => TableOne,
+        "suite/sysid-two-link-arm-partial.toml" => TableOne,
+        "suite/sysid-diff-drive-full.toml" => TableOne,
+        "suite/sysid-diff-drive-partial.toml" => TableOne,
+        "suite/miac-mass-spring-damper-full.toml" => TableTwo,
+        "suite/miac-mass-spring-damper-partial.toml" => TableTwo,
+        "suite/miac-quadrotor-full.toml" => TableTwo,
+        "suite/miac-quadrotor-partial.toml" => TableTwo,
+        "suite/miac-two-link-arm-full.toml" => TableTwo,
+        "suite/miac-two-link-arm-partial.toml" => TableTwo,
+        "suite/miac-diff-drive-full.toml" => TableTwo,
+        "suite/miac-diff-drive-partial.toml" => TableTwo,
+    ]
+}
+
+cell_files! {
+    /// The experiment files, relative to the experiments folder, in the tables' order.
+    CELLS, CELL_TEXTS: [
+        "table1/cartpole-full.toml" => TableOne,
+        "table1/cartpole-partial.toml" => TableOne,
+        "table1/aircraft-full.toml" => TableOne,
+        "table1/aircraft-partial.toml" => TableOne,
+        "table2/cartpole-full.toml" => TableTwo,
+        "table2/cartpole-partial.toml" => TableTwo,
+        "table2/aircraft-full.toml" => TableTwo,
+        "table2/aircraft-partial.toml" => TableTwo,
+        "table2/cartpole-upright-full.toml" => TableTwo,
+        "table2/aircraft-trim-full.toml" => TableTwo,
+        "time-varying.toml" => TimeVarying,
+    ]
+}
 
 /// Which cells a reproduction runs: the paper's ([`CELLS`]) or the benchmark suite's
 /// ([`SUITE_CELLS`]).
@@ -71,8 +85,8 @@ impl CellSet {
     /// The experiment files and roles of this set, in the tables' order.
     pub fn files(self) -> &'static [(&'static str, Role)] {
         match self {
-            CellSet::Paper => &CELLS,
-            CellSet::Suite => &SUITE_CELLS,
+            CellSet::Paper => CELLS,
+            CellSet::Suite => SUITE_CELLS,
         }
     }
 }

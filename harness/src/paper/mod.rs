@@ -19,7 +19,10 @@ pub mod plots;
 pub mod suite;
 pub mod tables;
 
-pub use cells::{CELLS, CellSet, ReproducedCell, Role, SUITE_CELLS, cell_set, load_cells};
+pub use cells::{
+    CELL_TEXTS, CELLS, CellSet, ReproducedCell, Role, SUITE_CELL_TEXTS, SUITE_CELLS, cell_set,
+    load_cells,
+};
 
 #[derive(Debug, Clone)]
 pub struct ReproduceOptions {
